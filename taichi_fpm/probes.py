@@ -1,0 +1,284 @@
+"""Probes over particle arrays: connected body of water, front position, residual height, CSV log.
+
+Pure numpy (no Taichi, no scipy); the functions take host copies of the particle arrays:
+
+- ``x``    (N, dim) positions, m (2D or 3D; the last axis points up);
+- ``mask`` (N,) bool, True for fluid particles (wall/dummy particles are never water);
+- ``dx``   the initial particle spacing, m.
+
+Definition of the body of water (METHOD.md §5, "a lone splashed droplet is not the front"):
+a fluid particle belongs to it when at least ``min_neighbours`` *other* fluid particles lie
+within ``radius * dx`` of it (defaults: 3 within 2 dx). On the initial lattice every particle,
+corners included, has >= 5 such neighbours (2D; >= 10 in 3D), a single-file jet of particles
+dx apart has 4 (its two end particles 2, so they are dropped: such a jet's tip reads one
+spacing short), and a drop of up to three particles has at most 2, so isolated drops and pairs
+are dropped while the bulk, thin sheets and jets are kept. Distances equal to radius*dx (the
+lattice) count, with a 1e-9 relative tolerance for rounding. It is a local test, not a connectivity
+analysis: a detached clump of four or more particles close together still counts as water.
+
+The front and the residual height are the positions of particle *centres*; the free surface
+lies about dx/2 beyond them (for the 2D dam break, dx/2 = 1.35 mm, i.e. 0.009 in Z = x/L and
+0.005 in H = h/2L) — small next to the errors being measured, and not corrected for.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+from itertools import product
+from typing import Iterable, Mapping
+
+import numpy as np
+
+__all__ = [
+    "neighbour_counts",
+    "connected_fluid",
+    "front_position",
+    "residual_height",
+    "ProbeWriter",
+    "read_probes",
+]
+
+
+# -- neighbour counting by cell binning --------------------------------------------------------
+def _stencil(dim: int, m: int) -> list[tuple[int, ...]]:
+    """Cell offsets whose cells can hold a point within m cells' width, nearest first.
+
+    With the cell size r/m, a cell at integer offset o can contain a point within r of a point
+    in the centre cell only if sum(max(|o_a| - 1, 0)^2) < m^2.
+    """
+    offs = []
+    for o in product(range(-m, m + 1), repeat=dim):
+        gap2 = sum(max(abs(a) - 1, 0) ** 2 for a in o)
+        if gap2 <= m * m:
+            offs.append((sum(a * a for a in o), o))
+    offs.sort()
+    return [o for _, o in offs]
+
+
+def neighbour_counts(x: np.ndarray, r: float, cap: int | None = None,
+                     subdivision: int = 1) -> np.ndarray:
+    """Number of other points within distance ``r`` of each point of ``x`` (N, dim).
+
+    Cell binning (cells of size r/subdivision, points sorted by cell key, neighbour cells found
+    by ``searchsorted``), vectorised over points: the only Python loop is over the few cell
+    offsets of the stencil. With ``cap`` set, counting stops for a point once it reaches
+    ``cap`` (the returned count is then ``min(true count, ...)`` >= cap), and the offsets are
+    visited nearest first, so a point in the bulk of the water is settled after a few offsets
+    and only the sparse ones are examined further. ``subdivision=1`` (cells of size r, 3^dim
+    offsets) measured fastest with a cap; finer cells cut the candidate pairs but add offsets.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"x must be (N, dim), got shape {x.shape}")
+    n, dim = x.shape
+    counts = np.zeros(n, dtype=np.int64)
+    if n < 2:
+        return counts
+    if not (r > 0 and math.isfinite(r)):
+        raise ValueError(f"radius must be positive and finite, got {r}")
+    m = int(subdivision)
+    cell = r / m
+    ci = np.floor((x - x.min(axis=0)) / cell).astype(np.int64) + m   # >= m: offsets stay >= 0
+    ext = ci.max(axis=0) + m + 1
+    if float(np.prod(ext.astype(np.float64))) > 2.0 ** 62:
+        raise ValueError("particle cloud too spread out for cell binning at this radius")
+    strides = np.ones(dim, dtype=np.int64)
+    for a in range(dim - 2, -1, -1):
+        strides[a] = strides[a + 1] * ext[a + 1]
+    key = ci @ strides
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    ucell, start, ucount = np.unique(skey, return_index=True, return_counts=True)
+    xs = x[order]                      # work in sorted order: contiguous cells
+    keys_sorted = skey
+    r2 = r * r
+
+    active = np.arange(n)              # indices into the sorted arrays
+    cnt = np.zeros(n, dtype=np.int64)  # counts in sorted order
+    for off in _stencil(dim, m):
+        if active.size == 0:
+            break
+        q = keys_sorted[active] + int(np.dot(off, strides))
+        j = np.searchsorted(ucell, q)
+        j = np.minimum(j, ucell.size - 1)
+        hit = ucell[j] == q
+        if not hit.any():
+            continue
+        own = active[hit]
+        lo = start[j[hit]]
+        c = ucount[j[hit]]
+        total = int(c.sum())
+        # pairs: owner repeated c times, partner = lo + 0..c-1
+        owner = np.repeat(own, c)
+        base = np.repeat(lo - (np.cumsum(c) - c), c)
+        partner = base + np.arange(total)
+        d = xs[owner] - xs[partner]
+        near = np.einsum("ij,ij->i", d, d) <= r2
+        near &= owner != partner
+        cnt += np.bincount(owner[near], minlength=n)
+        if cap is not None:
+            active = active[cnt[active] < cap]
+    counts[order] = cnt
+    return counts
+
+
+def _fluid_index(x: np.ndarray, mask) -> np.ndarray:
+    n = len(x)
+    if mask is None:
+        return np.arange(n)
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != (n,):
+        raise ValueError(f"mask must have shape ({n},), got {mask.shape}")
+    return np.flatnonzero(mask)
+
+
+def connected_fluid(x: np.ndarray, dx: float, min_neighbours: int = 3, radius: float = 2.0,
+                    mask: np.ndarray | None = None) -> np.ndarray:
+    """Boolean mask (N,) of the fluid particles that belong to the body of water.
+
+    A particle belongs to it when >= ``min_neighbours`` other fluid particles lie within
+    ``radius * dx``. ``x`` holds the fluid particles; alternatively pass all particles and the
+    fluid ``mask`` (only masked particles count as neighbours, and the result is False outside
+    the mask). Non-finite positions (a blown-up particle) never belong to the body.
+    About 15-25 ms for 50k particles (2D or 3D lattice-like water, 2 CPU cores);
+    ~45 ms (2D) / ~90 ms (3D) in the worst case of 50k scattered particles with ~3 neighbours each.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    idx = _fluid_index(x, mask)
+    out = np.zeros(len(x), dtype=bool)
+    if idx.size == 0:
+        return out
+    xf = x[idx]
+    ok = np.isfinite(xf).all(axis=1)
+    idx, xf = idx[ok], xf[ok]
+    if min_neighbours <= 0:
+        out[idx] = True
+        return out
+    # a relative tolerance so that lattice neighbours at exactly radius*dx count despite rounding
+    cnt = neighbour_counts(xf, radius * dx * (1.0 + 1e-9), cap=min_neighbours)
+    out[idx[cnt >= min_neighbours]] = True
+    return out
+
+
+def front_position(x: np.ndarray, mask: np.ndarray | None, dx: float, axis: int = 0,
+                   min_neighbours: int = 3, radius: float = 2.0) -> float:
+    """Largest coordinate along ``axis`` over the connected fluid (NaN if there is none).
+
+    ``mask`` selects the fluid particles of ``x`` (None: all of ``x`` is fluid). For the dam
+    break the front is measured from the left wall, Z = (front - wall_x) / L.
+    """
+    body = connected_fluid(x, dx, min_neighbours, radius, mask=mask)
+    if not body.any():
+        return float("nan")
+    return float(np.asarray(x)[body, axis].max())
+
+
+def residual_height(x: np.ndarray, mask: np.ndarray | None, dx: float, wall_x: float = 0.0,
+                    band: float | None = None, axis: int = 0, up: int = -1,
+                    floor: float = 0.0, min_neighbours: int = 3,
+                    radius: float = 2.0) -> float:
+    """Height of the water against the wall at ``wall_x`` (the dam break's left wall).
+
+    The largest ``up`` coordinate (default: the last axis, y in 2D, z in 3D) minus ``floor``
+    over the connected fluid particles with ``wall_x <= x[:, axis] <= wall_x + band``;
+    ``band`` defaults to 2 dx (two lattice columns next to the wall). NaN if the band holds no
+    connected fluid. The wall is assumed to be on the low side (fluid at x > wall_x); for a
+    right-hand wall pass a negative ``band``.
+    """
+    if band is None:
+        band = 2.0 * dx
+    x = np.asarray(x, dtype=np.float64)
+    body = connected_fluid(x, dx, min_neighbours, radius, mask=mask)
+    lo, hi = sorted((wall_x, wall_x + band))
+    sel = body & (x[:, axis] >= lo) & (x[:, axis] <= hi)
+    if not sel.any():
+        return float("nan")
+    return float(x[sel, up].max() - floor)
+
+
+# -- CSV probe log -----------------------------------------------------------------------------
+class ProbeWriter:
+    """Append rows ``t, value1, value2, ...`` to a CSV file, flushing after every row.
+
+    ``names`` fixes the columns (after ``t``). ``write(t, front=..., height=...)`` or
+    ``write(t, {"front": ...})``; a missing value is written as ``nan``, an unknown name is an
+    error. With ``append=True`` an existing file with the same header is continued (a restarted
+    run); otherwise the file is overwritten. Use as a context manager, or call ``close()``.
+    Each row is flushed to the OS, so a run that dies keeps everything written so far.
+    """
+
+    def __init__(self, path: str | os.PathLike, names: Iterable[str], append: bool = False,
+                 fsync: bool = False):
+        self.path = os.fspath(path)
+        self.names = [str(n) for n in names]
+        if "t" in self.names or len(set(self.names)) != len(self.names):
+            raise ValueError(f"column names must be unique and not 't': {self.names}")
+        self.fsync = fsync
+        header = ["t", *self.names]
+        parent = os.path.dirname(self.path)
+        if parent:
+            os.makedirs(parent, exist_ok=True)
+        exists = append and os.path.exists(self.path) and os.path.getsize(self.path) > 0
+        if exists:
+            with open(self.path, newline="") as f:
+                old = next(csv.reader(f), None)
+            if old != header:
+                raise ValueError(f"{self.path}: existing header {old} != {header}")
+        self._f = open(self.path, "a" if exists else "w", newline="")
+        self._w = csv.writer(self._f)
+        if not exists:
+            self._w.writerow(header)
+            self._flush()
+
+    def _flush(self) -> None:
+        self._f.flush()
+        if self.fsync:
+            os.fsync(self._f.fileno())
+
+    def write(self, t: float, values: Mapping[str, float] | None = None, **kw: float) -> None:
+        vals = dict(values or {}, **kw)
+        unknown = set(vals) - set(self.names)
+        if unknown:
+            raise KeyError(f"unknown probe name(s) {sorted(unknown)}; columns are {self.names}")
+        row = [repr(float(t))] + [repr(float(vals.get(n, float("nan")))) for n in self.names]
+        self._w.writerow(row)
+        self._flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._f.closed
+
+    def __enter__(self) -> "ProbeWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_probes(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a ProbeWriter CSV back as {column name: float array} (``t`` included).
+
+    A truncated last line (a run killed mid-write) is skipped.
+    """
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise ValueError(f"{path}: empty probe file")
+    header = rows[0]
+    body = []
+    for i, r in enumerate(rows[1:], start=1):
+        try:
+            if len(r) != len(header):
+                raise ValueError(f"{len(r)} fields, expected {len(header)}")
+            body.append([float(v) for v in r])
+        except ValueError as e:
+            if i == len(rows) - 1:      # truncated last line of a killed run
+                break
+            raise ValueError(f"{path}: bad row {i + 1}: {e}") from None
+    data = np.array(body, dtype=np.float64).reshape(-1, len(header))
+    return {name: data[:, i] for i, name in enumerate(header)}

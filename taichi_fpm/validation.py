@@ -1,0 +1,446 @@
+"""Validation data and the error metrics of METHOD.md §6 (dam break, solitary-wave run-up).
+
+Data (``taichi_fpm/data/validation/``, see its README.md for sources and columns):
+
+- ``load_martin_moyce_front()``  -> (T, Z): surge front, T = t sqrt(2g/a), Z = z/a;
+- ``load_martin_moyce_height()`` -> (tau, H): residual column height at the back wall,
+  tau = t sqrt(g/a) (note: sqrt(g/a), not sqrt(2g/a)), H = h/(2a);
+- ``load_chan_street()``         -> (kind, H/d, R/d): solitary-wave run-up on a vertical wall;
+- ``su_mirie_runup(e)``          -> R/d = 2e + e^2/2 + 3e^3/4 (Su & Mirie 1980), e = H/d.
+
+Here a (the experiment's column width) is the dam-break column width L of the scene.
+
+Metrics (raw errors, no time shift, METHOD.md §6):
+
+- ``front_errors(t, front_x, L, g)``: for each Martin & Moyce station Z_k, the first time the
+  simulated front reaches Z_k (linear interpolation between samples), dT_k = T_sim - T_exp, and
+  the RMS over the stations Z_k <= Zmax (the far wall: Z = 4 for the 0.584 m tank);
+- ``height_errors(t, height, L, g)``: the simulated H interpolated at the data tau <= 3.5,
+  dH = H_sim - H_exp, and their RMS;
+- ``runup_errors(e, R_over_d)``: R/d - Su & Mirie at each simulated H/d, and the RMS against
+  the Chan & Street experimental points (the simulated curve interpolated at their H/d).
+
+A station the simulation never reaches (or a data time it does not cover) is reported with
+NaN and listed in ``missing``; ``rms`` is then NaN too (an incomplete run does not get a
+score), while ``rms_available`` gives the RMS over what is there.
+
+``plot_dam_break(t, front, height, L, g, path)`` writes a two-panel PNG (needs matplotlib,
+imported only there).
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import dataclass, field
+from importlib import resources
+
+import numpy as np
+
+__all__ = [
+    "DATA_FILES",
+    "data_path",
+    "source_notes",
+    "load_martin_moyce_front",
+    "load_martin_moyce_height",
+    "load_chan_street",
+    "su_mirie_runup",
+    "FrontErrors",
+    "HeightErrors",
+    "RunupErrors",
+    "front_errors",
+    "height_errors",
+    "runup_errors",
+    "plot_dam_break",
+]
+
+DATA_FILES = {
+    "martin_moyce_front": "martin_moyce_1952_front.csv",
+    "martin_moyce_height": "martin_moyce_1952_height.csv",
+    "chan_street": "chan_street_1970_runup.csv",
+}
+
+#: Far wall of the 2D dam-break tank (0.584 m = 4 L) in Z = x/L.
+FAR_WALL_Z = 4.0
+#: Last residual-height data time used by the check (METHOD.md §6).
+TAU_MAX = 3.5
+
+
+# -- data ----------------------------------------------------------------------------------------
+def data_path(name: str):
+    """Path (a ``Traversable``; ``str()`` of it is a file path) of a validation CSV by file name."""
+    return resources.files("taichi_fpm").joinpath("data", "validation", name)
+
+
+def _read_csv(name: str) -> tuple[list[str], list[str], list[list[str]]]:
+    """(comment lines, header, rows) of a validation CSV."""
+    text = data_path(name).read_text(encoding="utf-8")
+    notes, lines = [], []
+    for line in text.splitlines():
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            notes.append(s.lstrip("#").strip())
+        else:
+            lines.append(s)
+    rows = list(csv.reader(lines))
+    return notes, rows[0], rows[1:]
+
+
+def source_notes(name: str) -> str:
+    """The ``#`` comment header of a validation CSV (its source), e.g. for plot captions."""
+    return "\n".join(_read_csv(DATA_FILES.get(name, name))[0])
+
+
+def _float_columns(name: str, expected: list[str]) -> tuple[np.ndarray, ...]:
+    _, header, rows = _read_csv(name)
+    if header != expected:
+        raise ValueError(f"{name}: header {header}, expected {expected}")
+    a = np.array(rows, dtype=np.float64)
+    return tuple(a[:, i].copy() for i in range(a.shape[1]))
+
+
+def load_martin_moyce_front() -> tuple[np.ndarray, np.ndarray]:
+    """(T, Z): Martin & Moyce (1952) surge front, T = t sqrt(2g/a), Z = z/a (15 stations)."""
+    return _float_columns(DATA_FILES["martin_moyce_front"], ["T", "Z"])
+
+
+def load_martin_moyce_height() -> tuple[np.ndarray, np.ndarray]:
+    """(tau, H): Martin & Moyce (1952) residual height, tau = t sqrt(g/a), H = h/(2a) (17 points)."""
+    return _float_columns(DATA_FILES["martin_moyce_height"], ["tau", "H"])
+
+
+def load_chan_street(kind: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(kind, H_over_d, R_over_d): Chan & Street (1970) maximum run-up on a vertical wall.
+
+    ``kind`` is "exp" (laboratory, 21 points) or "summac" (their numerical model, 5 points);
+    pass ``kind="exp"`` or ``"summac"`` to keep only those rows.
+    """
+    _, header, rows = _read_csv(DATA_FILES["chan_street"])
+    if header != ["kind", "H_over_d", "R_over_d"]:
+        raise ValueError(f"chan_street: unexpected header {header}")
+    k = np.array([r[0] for r in rows])
+    e = np.array([float(r[1]) for r in rows])
+    r = np.array([float(r[2]) for r in rows])
+    if kind is not None:
+        if kind not in set(k):
+            raise ValueError(f"kind must be one of {sorted(set(k))}, got {kind!r}")
+        sel = k == kind
+        k, e, r = k[sel], e[sel], r[sel]
+    return k, e, r
+
+
+def su_mirie_runup(e):
+    """Su & Mirie (1980) third-order run-up on a vertical wall: R/d = 2e + e^2/2 + 3e^3/4."""
+    e = np.asarray(e, dtype=np.float64)
+    out = 2.0 * e + 0.5 * e**2 + 0.75 * e**3
+    return float(out) if out.ndim == 0 else out
+
+
+# -- helpers -------------------------------------------------------------------------------------
+def _series(t, v, what: str) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(t, dtype=np.float64).ravel()
+    v = np.asarray(v, dtype=np.float64).ravel()
+    if t.shape != v.shape:
+        raise ValueError(f"t and {what} differ in length: {t.size} vs {v.size}")
+    if t.size == 0:
+        raise ValueError("empty time series")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+        raise ValueError("t must be finite and non-decreasing")
+    return t, v
+
+
+def _interp_strict(xs: np.ndarray, ys: np.ndarray, xq: np.ndarray) -> np.ndarray:
+    """Linear interpolation; NaN outside [xs[0], xs[-1]] or next to a non-finite sample."""
+    out = np.full(xq.shape, np.nan)
+    if xs.size == 1:
+        out[xq == xs[0]] = ys[0]
+        return out
+    inside = (xq >= xs[0]) & (xq <= xs[-1])
+    i = np.clip(np.searchsorted(xs, xq, side="right") - 1, 0, xs.size - 2)
+    x0, x1, y0, y1 = xs[i], xs[i + 1], ys[i], ys[i + 1]
+    span = x1 - x0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(span > 0, (xq - x0) / np.where(span > 0, span, 1.0), 1.0)
+        val = np.where(w == 0, y0, np.where(w == 1, y1, y0 + w * (y1 - y0)))
+    ok = inside & np.isfinite(val)
+    out[ok] = val[ok]
+    return out
+
+
+def _rms(d: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(d**2))) if d.size else float("nan")
+
+
+# -- dam-break front -----------------------------------------------------------------------------
+@dataclass
+class FrontErrors:
+    """Per-station front error table (Martin & Moyce stations, T = t sqrt(2g/L), Z = x/L)."""
+    Z: np.ndarray          # station Z_k
+    T_exp: np.ndarray      # experiment's time at Z_k
+    T_sim: np.ndarray      # first simulated time at Z_k (NaN: never reached)
+    dT: np.ndarray         # T_sim - T_exp (NaN: never reached)
+    reached: np.ndarray    # bool: the simulated front reached Z_k
+    used: np.ndarray       # bool: Z_k <= Zmax (counts in the RMS)
+    Zmax: float
+    T_end: float           # last simulated T
+    rms: float = field(init=False)            # RMS of dT over used stations; NaN if one is missing
+    rms_available: float = field(init=False)  # RMS over the used stations that were reached
+
+    def __post_init__(self):
+        ok = self.used & self.reached
+        self.rms_available = _rms(self.dT[ok])
+        self.rms = self.rms_available if ok.sum() == self.used.sum() and ok.any() else float("nan")
+
+    @property
+    def table(self) -> np.ndarray:
+        """(n, 4) array: Z_k, T_exp, T_sim, dT (all data stations; see ``used``)."""
+        return np.column_stack([self.Z, self.T_exp, self.T_sim, self.dT])
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Stations (Z <= Zmax) the simulated front never reached."""
+        return self.Z[self.used & ~self.reached]
+
+    @property
+    def complete(self) -> bool:
+        return self.missing.size == 0
+
+    def format(self) -> str:
+        lines = [f"{'Z':>6} {'T_exp':>7} {'T_sim':>7} {'dT':>7}  note"]
+        for z, te, ts, d, r, u in zip(self.Z, self.T_exp, self.T_sim, self.dT, self.reached,
+                                      self.used):
+            note = "" if u else f"beyond Zmax={self.Zmax:g}, not in RMS"
+            if u and not r:
+                note = f"NOT REACHED (run ends at T={self.T_end:.3f})"
+            lines.append(f"{z:6.2f} {te:7.3f} {ts:7.3f} {d:+7.3f}  {note}".rstrip())
+        n_used = int(self.used.sum())
+        lines.append(f"RMS dT over {n_used} stations Z <= {self.Zmax:g}: {self.rms:.4f}"
+                     + ("" if self.complete else
+                        f"  ({self.missing.size} missing; RMS over reached: "
+                        f"{self.rms_available:.4f})"))
+        return "\n".join(lines)
+
+    __str__ = format
+
+
+def front_errors(t, front_x, L: float, g: float = 9.81, Zmax: float = FAR_WALL_Z,
+                 wall_x: float = 0.0) -> FrontErrors:
+    """Dam-break surge-front error against Martin & Moyce (METHOD.md §6).
+
+    ``t`` (s) and ``front_x`` (m, e.g. ``probes.front_position`` of each output) are the
+    simulated series; ``L`` the initial column width (m), ``wall_x`` the back wall. With
+    T = t sqrt(2g/L) and Z = (front_x - wall_x)/L, the simulated time at station Z_k is the
+    first sample crossing Z_k, linearly interpolated with the previous sample (T of the first
+    sample if the front is already past Z_k there). A station never reached has NaN and
+    ``reached`` False. NaN front samples (no connected water) never count as reaching.
+    """
+    if not (L > 0 and g > 0):
+        raise ValueError("L and g must be positive")
+    t, x = _series(t, front_x, "front_x")
+    T = t * math.sqrt(2.0 * g / L)
+    Z = (x - wall_x) / L
+    Tk, Zk = load_martin_moyce_front()
+    T_sim = np.full(Zk.shape, np.nan)
+    for k, zk in enumerate(Zk):
+        hit = np.flatnonzero(Z >= zk)          # NaN compares False
+        if hit.size == 0:
+            continue
+        i = hit[0]
+        if i == 0 or not np.isfinite(Z[i - 1]):
+            T_sim[k] = T[i]
+        else:
+            z0, z1 = Z[i - 1], Z[i]
+            w = (zk - z0) / (z1 - z0) if z1 > z0 else 1.0
+            T_sim[k] = T[i - 1] + w * (T[i] - T[i - 1])
+    reached = np.isfinite(T_sim)
+    return FrontErrors(Z=Zk, T_exp=Tk, T_sim=T_sim, dT=T_sim - Tk, reached=reached,
+                       used=Zk <= Zmax + 1e-12, Zmax=float(Zmax), T_end=float(T[-1]))
+
+
+# -- dam-break residual height -------------------------------------------------------------------
+@dataclass
+class HeightErrors:
+    """Residual-height error table (tau = t sqrt(g/L), H = h/(2L)) at the data tau."""
+    tau: np.ndarray        # data tau
+    H_exp: np.ndarray
+    H_sim: np.ndarray      # simulated H interpolated at tau (NaN: not covered)
+    dH: np.ndarray         # H_sim - H_exp
+    covered: np.ndarray    # bool: the simulation gives H at this tau
+    used: np.ndarray       # bool: tau <= tau_max (counts in the RMS)
+    tau_max: float
+    rms: float = field(init=False)
+    rms_available: float = field(init=False)
+
+    def __post_init__(self):
+        ok = self.used & self.covered
+        self.rms_available = _rms(self.dH[ok])
+        self.rms = self.rms_available if ok.sum() == self.used.sum() and ok.any() else float("nan")
+
+    @property
+    def table(self) -> np.ndarray:
+        """(n, 4) array: tau, H_exp, H_sim, dH (all data points; see ``used``)."""
+        return np.column_stack([self.tau, self.H_exp, self.H_sim, self.dH])
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Data tau (<= tau_max) the simulated series does not cover."""
+        return self.tau[self.used & ~self.covered]
+
+    @property
+    def complete(self) -> bool:
+        return self.missing.size == 0
+
+    def format(self) -> str:
+        lines = [f"{'tau':>6} {'H_exp':>7} {'H_sim':>7} {'dH':>7}  note"]
+        for ta, he, hs, d, c, u in zip(self.tau, self.H_exp, self.H_sim, self.dH, self.covered,
+                                       self.used):
+            note = "" if u else f"tau > {self.tau_max:g}, not in RMS"
+            if u and not c:
+                note = "NOT COVERED by the simulated series"
+            lines.append(f"{ta:6.2f} {he:7.3f} {hs:7.3f} {d:+7.3f}  {note}".rstrip())
+        lines.append(f"RMS dH over {int(self.used.sum())} points tau <= {self.tau_max:g}: "
+                     f"{self.rms:.4f}"
+                     + ("" if self.complete else
+                        f"  ({self.missing.size} missing; RMS over covered: "
+                        f"{self.rms_available:.4f})"))
+        return "\n".join(lines)
+
+    __str__ = format
+
+
+def height_errors(t, height, L: float, g: float = 9.81, tau_max: float = TAU_MAX) -> HeightErrors:
+    """Residual-height error against Martin & Moyce (METHOD.md §6).
+
+    ``height`` (m above the floor, e.g. ``probes.residual_height``) at times ``t`` (s); the
+    simulated H = height/(2L) is interpolated linearly in tau = t sqrt(g/L) at the data tau
+    (no extrapolation: data tau outside the simulated span, or next to a NaN sample, are NaN
+    and ``covered`` False).
+    """
+    if not (L > 0 and g > 0):
+        raise ValueError("L and g must be positive")
+    t, h = _series(t, height, "height")
+    tau_s = t * math.sqrt(g / L)
+    H_s = h / (2.0 * L)
+    tau, H = load_martin_moyce_height()
+    H_sim = _interp_strict(tau_s, H_s, tau)
+    return HeightErrors(tau=tau, H_exp=H, H_sim=H_sim, dH=H_sim - H,
+                        covered=np.isfinite(H_sim), used=tau <= tau_max + 1e-12,
+                        tau_max=float(tau_max))
+
+
+# -- solitary-wave run-up ------------------------------------------------------------------------
+@dataclass
+class RunupErrors:
+    """Run-up R/d of the simulated runs against Su & Mirie and Chan & Street (exp)."""
+    e: np.ndarray            # simulated H/d (sorted)
+    R_sim: np.ndarray        # simulated max run-up R/d
+    R_su_mirie: np.ndarray   # Su & Mirie at e
+    d_su_mirie: np.ndarray   # R_sim - Su & Mirie
+    cs_e: np.ndarray         # Chan & Street exp H/d inside the simulated range
+    cs_R: np.ndarray
+    cs_R_sim: np.ndarray     # simulated R/d interpolated at cs_e
+    rms_su_mirie: float
+    rms_chan_street: float   # NaN when no C&S point lies inside the simulated H/d range
+
+    def format(self) -> str:
+        lines = [f"{'H/d':>6} {'R/d sim':>8} {'Su&Mirie':>8} {'diff':>7}"]
+        for a, b, c, d in zip(self.e, self.R_sim, self.R_su_mirie, self.d_su_mirie):
+            lines.append(f"{a:6.3f} {b:8.3f} {c:8.3f} {d:+7.3f}")
+        lines.append(f"RMS vs Su & Mirie: {self.rms_su_mirie:.4f}; RMS vs Chan & Street exp "
+                     f"({self.cs_e.size} points in range): {self.rms_chan_street:.4f}")
+        return "\n".join(lines)
+
+    __str__ = format
+
+
+def runup_errors(e, R_over_d) -> RunupErrors:
+    """Run-up error (METHOD.md §6) of simulated runs (H/d = ``e``, max run-up ``R_over_d``).
+
+    Against Su & Mirie: the difference at each simulated H/d. Against Chan & Street: the
+    simulated runs are few and at other H/d than the measurements, so the simulated R/d(H/d) is
+    interpolated linearly at each experimental H/d inside the simulated range, and the RMS is
+    over those points (one reading of "the RMS against Chan & Street points").
+    """
+    e = np.asarray(e, dtype=np.float64).ravel()
+    R = np.asarray(R_over_d, dtype=np.float64).ravel()
+    if e.shape != R.shape or e.size == 0:
+        raise ValueError("e and R_over_d must be non-empty and of equal length")
+    order = np.argsort(e, kind="stable")
+    e, R = e[order], R[order]
+    sm = np.atleast_1d(su_mirie_runup(e))
+    d = R - sm
+    _, ce, cr = load_chan_street("exp")
+    inside = (ce >= e[0]) & (ce <= e[-1])
+    ce, cr = ce[inside], cr[inside]
+    if e.size > 1 and np.any(np.diff(e) == 0):
+        # repeated runs at one H/d: average them for the interpolation
+        ue, inv = np.unique(e, return_inverse=True)
+        uR = np.bincount(inv, weights=R) / np.bincount(inv)
+    else:
+        ue, uR = e, R
+    c_sim = np.interp(ce, ue, uR) if ce.size else np.zeros(0)
+    fin = np.isfinite(d)
+    return RunupErrors(e=e, R_sim=R, R_su_mirie=sm, d_su_mirie=d, cs_e=ce, cs_R=cr,
+                       cs_R_sim=c_sim, rms_su_mirie=_rms(d[fin]) if fin.all() else float("nan"),
+                       rms_chan_street=_rms(c_sim - cr) if ce.size else float("nan"))
+
+
+# -- plot ----------------------------------------------------------------------------------------
+def plot_dam_break(t, front, height, L: float, g: float = 9.81, path="dam_break.png", *,
+                   wall_x: float = 0.0, label: str = "FPM", title: str | None = None,
+                   Zmax: float = FAR_WALL_Z, tau_max: float = TAU_MAX, dpi: int = 120):
+    """Write one PNG: front Z vs T (left) and residual height H vs tau (right), simulated
+    (line) against Martin & Moyce (markers). ``front`` and ``height`` are in m, either may be
+    None (panel with the experiment only). Returns the path. Needs matplotlib."""
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("plot_dam_break needs matplotlib (pip install 'taichi-fpm[plots]')") \
+            from exc
+    t = np.asarray(t, dtype=np.float64)
+    fig = Figure(figsize=(10.0, 4.2))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2)
+
+    Te, Ze = load_martin_moyce_front()
+    ax1.plot(Te, Ze, "o", mfc="none", color="k", label="Martin & Moyce (1952)")
+    if front is not None:
+        f = np.asarray(front, dtype=np.float64)
+        ax1.plot(t * math.sqrt(2 * g / L), (f - wall_x) / L, "-", color="C0", label=label)
+        fe = front_errors(t, f, L, g, Zmax=Zmax, wall_x=wall_x)
+        ax1.text(0.97, 0.04, f"RMS ΔT (Z≤{Zmax:g}) = {fe.rms:.3f}", transform=ax1.transAxes,
+                 ha="right", va="bottom", fontsize=9)
+    ax1.axhline(Zmax, color="0.6", ls="--", lw=0.8, label="far wall")
+    ax1.set_xlabel(r"$T = t\,\sqrt{2g/L}$")
+    ax1.set_ylabel(r"$Z = x/L$ (surge front)")
+    ax1.set_title("Surge front")
+    ax1.grid(alpha=0.3)
+    ax1.legend(loc="upper left", fontsize=9)
+
+    tau_e, He = load_martin_moyce_height()
+    ax2.plot(tau_e, He, "s", mfc="none", color="k", label="Martin & Moyce (1952)")
+    if height is not None:
+        h = np.asarray(height, dtype=np.float64)
+        ax2.plot(t * math.sqrt(g / L), h / (2 * L), "-", color="C1", label=label)
+        he = height_errors(t, h, L, g, tau_max=tau_max)
+        ax2.text(0.97, 0.96, f"RMS ΔH (τ≤{tau_max:g}) = {he.rms:.3f}", transform=ax2.transAxes,
+                 ha="right", va="top", fontsize=9)
+    ax2.axvline(tau_max, color="0.6", ls="--", lw=0.8, label=f"τ = {tau_max:g} (check limit)")
+    ax2.set_xlabel(r"$\tau = t\,\sqrt{g/L}$")
+    ax2.set_ylabel(r"$H = h/(2L)$ (height at the left wall)")
+    ax2.set_title("Residual column height")
+    ax2.grid(alpha=0.3)
+    ax2.legend(loc="lower left", fontsize=9)
+
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = os.fspath(path)
+    parent = os.path.dirname(path)
+    if parent:
+        os.makedirs(parent, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path

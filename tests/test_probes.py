@@ -1,0 +1,166 @@
+"""Particle probes: connected body of water, front, residual height, CSV probe log."""
+import csv
+import math
+import time
+
+import numpy as np
+import pytest
+
+from taichi_fpm.probes import (ProbeWriter, connected_fluid, front_position, neighbour_counts,
+                               read_probes, residual_height)
+
+DX = 0.0027
+
+
+def lattice(lo, hi, dx=DX):
+    """Fluid lattice half a spacing in from the faces of the box [lo, hi] (as geometry.py)."""
+    axes = [np.arange(a + dx / 2, b - dx / 4, dx) for a, b in zip(lo, hi)]
+    g = np.meshgrid(*axes, indexing="ij")
+    return np.stack([c.ravel() for c in g], axis=1)
+
+
+def brute_counts(x, r):
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    return (d2 <= r * r).sum(1) - 1
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_neighbour_counts_match_brute_force(dim):
+    rng = np.random.default_rng(dim)
+    x = rng.random((800, dim)) * (0.1 if dim == 2 else 0.04) - 0.3
+    r = 2 * DX
+    np.testing.assert_array_equal(neighbour_counts(x, r), brute_counts(x, r))
+    for m in (2, 3):
+        np.testing.assert_array_equal(neighbour_counts(x, r, subdivision=m), brute_counts(x, r))
+    capped = neighbour_counts(x, r, cap=3)
+    np.testing.assert_array_equal(capped >= 3, brute_counts(x, r) >= 3)
+
+
+def test_neighbour_counts_trivial():
+    assert neighbour_counts(np.zeros((0, 2)), 1.0).shape == (0,)
+    assert neighbour_counts(np.zeros((1, 3)), 1.0).tolist() == [0]
+
+
+def _block_and_droplets():
+    block = lattice((0.0, 0.0), (0.146, 0.292))
+    drops = np.array([[0.5, 0.05],                          # lone droplet
+                      [0.45, 0.2], [0.45 + DX, 0.2]])       # a pair
+    return block, np.vstack([block, drops])
+
+
+def test_connected_fluid_drops_droplets_keeps_block_corners():
+    block, x = _block_and_droplets()
+    body = connected_fluid(x, DX)
+    nb = len(block)
+    assert body[:nb].all()           # every block particle, corners included
+    assert not body[nb:].any()       # droplet and pair
+    lo, hi = block.min(0), block.max(0)
+    for corner in [(lo[0], lo[1]), (lo[0], hi[1]), (hi[0], lo[1]), (hi[0], hi[1])]:
+        i = np.flatnonzero(np.all(np.isclose(x, corner), axis=1))
+        assert i.size == 1 and body[i[0]]
+
+
+def test_connected_fluid_3d_corners():
+    block = lattice((0.0, 0.0, 0.0), (20 * DX, 10 * DX, 15 * DX))
+    x = np.vstack([block, [[1.0, 1.0, 1.0]]])
+    body = connected_fluid(x, DX)
+    assert body[:-1].all() and not body[-1]
+
+
+def test_connected_fluid_mask_ignores_walls():
+    block, x = _block_and_droplets()
+    # a wall row under the lone droplet: not fluid, must not make it "connected"
+    wall = np.column_stack([0.5 + DX * np.arange(-3, 4), np.full(7, 0.05 - DX)])
+    allx = np.vstack([x, wall])
+    mask = np.r_[np.ones(len(x), bool), np.zeros(len(wall), bool)]
+    body = connected_fluid(allx, DX, mask=mask)
+    assert body.shape == (len(allx),)
+    assert body[:len(block)].all() and not body[len(block):].any()
+    assert connected_fluid(allx, DX)[len(block)]   # without the mask the wall would count
+
+
+def test_connected_fluid_thin_jet_kept_nan_dropped():
+    jet = np.column_stack([0.2 + DX * np.arange(30), np.full(30, DX / 2)])
+    x = np.vstack([jet, [[np.nan, 0.0]]])
+    body = connected_fluid(x, DX)
+    # interior particles have 4 neighbours (two at exactly 2 dx), the two ends only 2
+    assert body[1:29].all() and not body[0] and not body[29] and not body[30]
+
+
+def test_front_position_ignores_droplet():
+    block, x = _block_and_droplets()
+    front = front_position(x, None, DX)
+    assert front == pytest.approx(block[:, 0].max())
+    assert abs(front - 0.146) <= DX
+    mask = np.ones(len(x), bool)
+    assert front_position(x, mask, DX) == front
+    assert front_position(x, mask, DX, axis=1) == pytest.approx(block[:, 1].max())
+    assert math.isnan(front_position(x, np.zeros(len(x), bool), DX))
+
+
+def test_residual_height_lattice_column():
+    block, x = _block_and_droplets()
+    h = residual_height(x, None, DX, wall_x=0.0)
+    assert abs(h - 0.292) <= DX
+    # a splash droplet above the wall band is not the residual height
+    x2 = np.vstack([x, [[DX, 0.5]]])
+    assert residual_height(x2, None, DX) == h
+    # floor offset, 3D with z up
+    col3 = lattice((0.0, 0.0, 0.1), (10 * DX, 5 * DX, 0.1 + 40 * DX))
+    h3 = residual_height(col3, np.ones(len(col3), bool), DX, floor=0.1)
+    assert abs(h3 - 40 * DX) <= DX
+    # nothing next to the wall
+    assert math.isnan(residual_height(x, None, DX, wall_x=-1.0))
+
+
+def test_connected_fluid_fast_50k():
+    x = lattice((0.0, 0.0), (224 * DX, 224 * DX))
+    rng = np.random.default_rng(0)
+    x = x + rng.normal(0.0, 0.1 * DX, x.shape)
+    assert len(x) >= 50_000
+    connected_fluid(x[:1000], DX)   # warm-up
+    best = min(_timed(connected_fluid, x, DX) for _ in range(3))
+    assert best < 0.25, f"connected_fluid took {best * 1e3:.0f} ms for {len(x)} particles"
+
+
+def _timed(f, *a):
+    t0 = time.perf_counter()
+    f(*a)
+    return time.perf_counter() - t0
+
+
+# -- ProbeWriter ----------------------------------------------------------------------------------
+def test_probe_writer_roundtrip(tmp_path):
+    path = tmp_path / "out" / "probes.csv"
+    with ProbeWriter(path, ["front", "height"]) as w:
+        w.write(0.0, front=0.146, height=0.292)
+        w.write(0.01, {"front": 0.15})
+        # flushed: readable before close
+        rows = list(csv.reader(open(path)))
+        assert rows[0] == ["t", "front", "height"] and len(rows) == 3
+        with pytest.raises(KeyError):
+            w.write(0.02, pressure=1.0)
+    assert w.closed
+    d = read_probes(path)
+    assert set(d) == {"t", "front", "height"}
+    np.testing.assert_array_equal(d["t"], [0.0, 0.01])
+    assert d["front"][1] == 0.15 and math.isnan(d["height"][1])
+
+
+def test_probe_writer_append_and_truncated_line(tmp_path):
+    path = tmp_path / "p.csv"
+    with ProbeWriter(path, ["a"]) as w:
+        w.write(0.0, a=1.0)
+    with ProbeWriter(path, ["a"], append=True) as w:
+        w.write(1.0, a=2.0)
+    np.testing.assert_array_equal(read_probes(path)["a"], [1.0, 2.0])
+    with pytest.raises(ValueError):
+        ProbeWriter(path, ["b"], append=True)
+    with open(path, "a") as f:          # a run killed mid-row
+        f.write("2.0,")
+    np.testing.assert_array_equal(read_probes(path)["t"], [0.0, 1.0])
+    with ProbeWriter(path, ["b"]) as w:  # no append: overwrite
+        w.write(0.5, b=3.0)
+    assert read_probes(path)["b"].tolist() == [3.0]
+    with pytest.raises(ValueError):
+        ProbeWriter(tmp_path / "q.csv", ["t"])
