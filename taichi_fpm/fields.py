@@ -1,0 +1,120 @@
+"""All Taichi fields of a simulation, defined in one place and sized once.
+
+Fields are allocated for a capacity and used for ``n[None]`` particles, so one set of fields
+(and one compilation of every kernel over them) serves many particle clouds of the same
+dimension; tests rely on that to stay fast.
+"""
+
+
+import math
+
+import taichi as ti
+
+# Particle kinds (same codes as geometry.py)
+FLUID, WALL, DUMMY = 0, 1, 2
+
+# Stencil status per particle (mls.py)
+STENCIL_QUADRATIC, STENCIL_LINEAR, STENCIL_NONE = 0, 1, 2
+
+# Pressure-equation row types (ppe.py)
+ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN = 0, 1, 2, 3
+
+# Weights and derivative modes, as runtime codes
+WEIGHTS = {"gaussian": 0, "spline4": 1, "bump": 2}
+MODES = {"diffuse": 0, "full": 1}
+
+
+def default_capacity(dim: int, support_ratio: float) -> int:
+    """Neighbour-list capacity: 1.6x the lattice count inside the support, plus a margin."""
+    r = support_ratio
+    ball = math.pi * r * r if dim == 2 else 4.0 / 3.0 * math.pi * r ** 3
+    return int(math.ceil(1.6 * ball)) + 8
+
+
+@ti.data_oriented
+class Fields:
+    """Particle state, neighbour lists, stencils and solver vectors."""
+
+    def __init__(self, dim: int, capacity: int, max_neighbours: int):
+        self.dim, self.capacity, self.max_neighbours = dim, capacity, max_neighbours
+        vec = ti.types.vector(dim, float)
+        self.vec = vec
+        # Persistent per-particle state: reordered as one struct by the neighbour search.
+        self.Particle = ti.types.struct(x=vec, v=vec, p=float, normal=vec, kind=ti.i32,
+                                        id=ti.i32)
+        self.state = self.Particle.field(shape=capacity)
+        self.scratch = self.Particle.field(shape=capacity)
+        self.n = ti.field(ti.i32, shape=())
+
+        # Run-time parameters of the stencils (so that kernels compile once per dimension)
+        self.h0 = ti.field(float, shape=())
+        self.weight = ti.field(ti.i32, shape=())
+        self.mode = ti.field(ti.i32, shape=())
+
+        # Neighbour lists: slot 0 is the particle itself.
+        self.nbr = ti.field(ti.i32, shape=(capacity, max_neighbours))
+        self.nnbr = ti.field(ti.i32, shape=capacity)
+        self.overflow = ti.field(ti.i32, shape=())      # largest count that did not fit
+        self.overflow_at = ti.field(ti.i32, shape=())   # a particle whose list overflowed
+
+        # Stencils: (D u)_i = sum_k c[i, k] u[nbr[i, k]]
+        self.active = ti.field(ti.i32, shape=capacity)  # takes part in stencils and the PPE
+        self.c_grad = ti.Vector.field(dim, float, shape=(capacity, max_neighbours))
+        self.c_lap = ti.field(float, shape=(capacity, max_neighbours))
+        self.stencil = ti.field(ti.i32, shape=capacity)  # STENCIL_* status
+        nb = 6 if dim == 2 else 10
+        self.mls_L = ti.Matrix.field(nb, nb, float, shape=capacity)   # Cholesky factor of S
+        self.mls_g0 = ti.Vector.field(nb, float, shape=capacity)      # S^-1 e0
+        self.mls_H = ti.Matrix.field(dim, nb, float, shape=capacity)  # rows g_a (- h_a)
+        self.mls_m = ti.Vector.field(nb, float, shape=capacity)       # Laplacian functional
+
+        # Pressure solve (bicgstab.py): row coefficients, right side and Krylov vectors
+        self.row = ti.field(ti.i32, shape=capacity)      # ROW_* type
+        self.c_row = ti.field(float, shape=(capacity, max_neighbours))
+        self.rhs = ti.field(float, shape=capacity)
+        self.sol = ti.field(float, shape=capacity)
+        self.kr = {name: ti.field(float, shape=capacity)
+                   for name in ("r", "r0", "p", "v", "s", "t")}
+        self.scalars = ti.field(ti.f64 if _f64_ok() else float, shape=16)
+
+    def set_parameters(self, h0: float, weight: str, mode: str):
+        self.h0[None] = h0
+        self.weight[None] = WEIGHTS[weight]
+        self.mode[None] = MODES[mode]
+
+
+def _f64_ok() -> bool:
+    from .backend import current
+    try:
+        return current().arch != "vulkan"
+    except RuntimeError:
+        return True
+
+
+def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None):
+    """Copy a particle cloud (numpy arrays) into the fields; ids default to 0..n-1."""
+    import numpy as np
+    n = len(x)
+    if n > f.capacity:
+        raise ValueError(f"{n} particles exceed the field capacity {f.capacity}")
+    dt = np.float64 if _is_f64() else np.float32
+    pad = lambda a, shape: np.concatenate([a, np.zeros((f.capacity - n,) + shape, a.dtype)])
+    zeros = np.zeros((n, f.dim))
+    f.state.x.from_numpy(pad(np.asarray(x, dt), (f.dim,)))
+    f.state.v.from_numpy(pad(np.asarray(zeros if v is None else v, dt), (f.dim,)))
+    f.state.normal.from_numpy(pad(np.asarray(zeros if normal is None else normal, dt), (f.dim,)))
+    f.state.p.from_numpy(pad(np.asarray(np.zeros(n) if p is None else p, dt), ()))
+    f.state.kind.from_numpy(pad(np.asarray(kind, np.int32), ()))
+    f.state.id.from_numpy(pad(np.asarray(np.arange(n) if ids is None else ids, np.int32), ()))
+    f.n[None] = n
+
+
+def read_state(f: Fields) -> dict:
+    """Particle state as numpy arrays (first n entries), in the current (cell) order."""
+    n = f.n[None]
+    return {k: getattr(f.state, k).to_numpy()[:n] for k in ("x", "v", "p", "normal", "kind", "id")}
+
+
+def _is_f64() -> bool:
+    from .backend import current
+    return current().precision == "f64"

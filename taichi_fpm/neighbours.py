@@ -1,0 +1,191 @@
+"""Cell-list neighbour search by counting sort, with a physical reorder of the particle arrays.
+
+Steps (all kernels; one host read at the end for the error flags):
+  1. cell index of every particle, atomic count per cell;
+  2. exclusive scan of the counts (serial on the CPU: Taichi's parallel prefix sum does not run
+     on x64; on CUDA/Vulkan a serial loop over the cells is still cheap next to the rest);
+  3. scatter by atomic cursor, then a per-cell insertion sort by particle id, because the atomic
+     scatter order changes from run to run and results must be reproducible;
+  4. physical reorder of the particle struct into cell order (neighbours become near in memory);
+  5. neighbour lists (slot 0 = the particle itself) of every non-dummy particle, all particles
+     within the support radius, with a fixed capacity: overflow is an error, never a truncation.
+"""
+
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from .fields import DUMMY, Fields
+
+
+class NeighbourError(RuntimeError):
+    pass
+
+
+@ti.data_oriented
+class CellList:
+    def __init__(self, fields: Fields, max_cells: int):
+        self.f = fields
+        dim = fields.dim
+        self.dim = dim
+        self.max_cells = max_cells
+        self.grid_lo = ti.Vector.field(dim, float, shape=())
+        self.grid_n = ti.Vector.field(dim, ti.i32, shape=())
+        self.cell_size = ti.field(float, shape=())
+        self.count = ti.field(ti.i32, shape=max_cells)
+        self.start = ti.field(ti.i32, shape=max_cells + 1)
+        self.cursor = ti.field(ti.i32, shape=max_cells)
+        self.cell_id = ti.field(ti.i32, shape=fields.capacity)
+        self.perm = ti.field(ti.i32, shape=fields.capacity)
+        self.escaped = ti.field(ti.i32, shape=())
+        self.escaped_at = ti.field(ti.i32, shape=())
+        self.ncells = 0
+
+    # -- grid -----------------------------------------------------------------------------
+    def set_grid(self, lo, hi, cell_size: float):
+        """Cells of edge >= cell_size covering the box [lo, hi]."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        n = np.maximum(np.floor((hi - lo) / cell_size).astype(int) + 1, 1)
+        total = int(np.prod(n))
+        if total > self.max_cells:
+            raise NeighbourError(f"grid of {total} cells exceeds the capacity {self.max_cells}")
+        self.grid_lo[None] = lo.tolist()
+        self.grid_n[None] = n.tolist()
+        self.cell_size[None] = cell_size
+        self.ncells = total
+        self.lo, self.hi = lo, lo + n * cell_size
+
+    @ti.func
+    def cell_of(self, x):
+        c = ti.cast(ti.floor((x - self.grid_lo[None]) / self.cell_size[None]), ti.i32)
+        return c
+
+    @ti.func
+    def inside(self, c) -> ti.i32:
+        ok = 1
+        for a in ti.static(range(self.dim)):
+            if c[a] < 0 or c[a] >= self.grid_n[None][a]:
+                ok = 0
+        return ok
+
+    @ti.func
+    def linear(self, c) -> ti.i32:
+        idx = c[self.dim - 1]
+        for a in ti.static(range(self.dim - 2, -1, -1)):
+            idx = idx * self.grid_n[None][a] + c[a]
+        return idx
+
+    # -- counting sort ----------------------------------------------------------------------
+    @ti.kernel
+    def _count(self, ncells: ti.i32):
+        for c in range(ncells):
+            self.count[c] = 0
+        self.escaped[None] = 0
+        for i in range(self.f.n[None]):
+            c = self.cell_of(self.f.state[i].x)
+            if not self.inside(c):
+                ti.atomic_add(self.escaped[None], 1)
+                self.escaped_at[None] = self.f.state[i].id
+                for a in ti.static(range(self.dim)):  # park it at the edge so the sort completes
+                    c[a] = ti.min(ti.max(c[a], 0), self.grid_n[None][a] - 1)
+            lin = self.linear(c)
+            self.cell_id[i] = lin
+            ti.atomic_add(self.count[lin], 1)
+
+    @ti.kernel
+    def _scan(self, ncells: ti.i32):
+        ti.loop_config(serialize=True)
+        self.start[0] = 0
+        for c in range(ncells):
+            self.start[c + 1] = self.start[c] + self.count[c]
+            self.cursor[c] = self.start[c]
+
+    @ti.kernel
+    def _scatter(self):
+        for i in range(self.f.n[None]):
+            slot = ti.atomic_add(self.cursor[self.cell_id[i]], 1)
+            self.perm[slot] = i
+
+    @ti.kernel
+    def _sort_cells(self, ncells: ti.i32):
+        for c in range(ncells):  # insertion sort by particle id: cells hold a few particles
+            a, b = self.start[c], self.start[c + 1]
+            for s in range(a + 1, b):
+                v = self.perm[s]
+                key = self.f.state[v].id
+                t = s - 1
+                while t >= a and self.f.state[self.perm[t]].id > key:
+                    self.perm[t + 1] = self.perm[t]
+                    t -= 1
+                self.perm[t + 1] = v
+
+    @ti.kernel
+    def _reorder(self):
+        for s in range(self.f.n[None]):
+            self.f.scratch[s] = self.f.state[self.perm[s]]
+        for s in range(self.f.n[None]):
+            self.f.state[s] = self.f.scratch[s]
+
+    # -- neighbour lists --------------------------------------------------------------------
+    @ti.kernel
+    def _lists(self, radius: float):
+        self.f.overflow[None] = 0
+        r2 = radius * radius
+        cap = ti.static(self.f.max_neighbours)
+        for i in range(self.f.n[None]):
+            cnt = 0
+            if self.f.state[i].kind != DUMMY:
+                xi = self.f.state[i].x
+                self.f.nbr[i, 0] = i
+                cnt = 1
+                ci = self.cell_of(xi)
+                for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):  # runtime loop: fast JIT
+                    c = ci + off
+                    if self.inside(c):
+                        lin = self.linear(c)
+                        for j in range(self.start[lin], self.start[lin + 1]):
+                            if j != i and (self.f.state[j].x - xi).norm_sqr() < r2:
+                                if cnt < cap:
+                                    self.f.nbr[i, cnt] = j
+                                cnt += 1
+                if cnt > cap:
+                    ti.atomic_max(self.f.overflow[None], cnt)
+                    self.f.overflow_at[None] = i
+            self.f.nnbr[i] = ti.min(cnt, cap)
+
+    def update(self, radius: float, reorder: bool = True):
+        """Sort particles into cells (reordering them) and build the neighbour lists."""
+        if radius > self.cell_size[None] * (1 + 1e-12):
+            raise NeighbourError(f"support radius {radius} exceeds the cell size "
+                                 f"{self.cell_size[None]}")
+        nc = self.ncells
+        self._count(nc)
+        self._scan(nc)
+        if reorder:
+            self._scatter()
+            self._sort_cells(nc)
+            self._reorder()
+            self._count(nc)
+        self._lists(radius)
+        escaped, overflow = self.escaped[None], self.f.overflow[None]
+        if escaped:
+            pid = self.escaped_at[None]
+            raise NeighbourError(f"{escaped} particle(s) left the domain "
+                                 f"{self.lo.round(6).tolist()}..{self.hi.round(6).tolist()} "
+                                 f"(e.g. particle id {pid})")
+        if overflow:
+            i = self.f.overflow_at[None]
+            raise NeighbourError(
+                f"particle id {self.f.state[i].id} at {np.round(self.f.state[i].x.to_numpy(), 6)} "
+                f"has {overflow} neighbours but the lists hold {self.f.max_neighbours}: raise "
+                f"discretisation.max_neighbours (particles are clustering)")
+
+    def order_is_sorted(self) -> bool:
+        return bool(np.all(np.diff(self.cell_id.to_numpy()[:self.f.n[None]]) >= 0))
+
+
+def cells_for_box(lo, hi, cell_size: float) -> int:
+    n = [max(int(math.floor((b - a) / cell_size)) + 1, 1) for a, b in zip(lo, hi)]
+    return int(np.prod(n))
