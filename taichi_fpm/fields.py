@@ -40,8 +40,10 @@ class Fields:
         vec = ti.types.vector(dim, float)
         self.vec = vec
         # Persistent per-particle state: reordered as one struct by the neighbour search.
+        # anchor: for a dummy, the id of the wall particle it backs (-1 otherwise)
         self.Particle = ti.types.struct(x=vec, v=vec, p=float, normal=vec, kind=ti.i32,
-                                        id=ti.i32)
+                                        id=ti.i32, anchor=ti.i32)
+        self.index_of = ti.field(ti.i32, shape=capacity)  # id -> current (cell-order) index
         self.state = self.Particle.field(shape=capacity)
         self.scratch = self.Particle.field(shape=capacity)
         self.n = ti.field(ti.i32, shape=())
@@ -77,6 +79,23 @@ class Fields:
                    for name in ("r", "r0", "p", "v", "s", "t")}
         self.scalars = ti.field(ti.f64 if _f64_ok() else float, shape=16)
 
+        # Time step (projection.py, surface.py)
+        self.u_tilde = ti.Vector.field(dim, float, shape=capacity)  # intermediate velocity
+        self.nsum = ti.field(float, shape=capacity)                  # kernel sum, Eq. 28
+        self.grad_n = ti.Vector.field(dim, float, shape=capacity)    # its gradient (shifting)
+        self.surface = ti.field(ti.i32, shape=capacity)              # free surface / dry wall
+        self.shift = ti.Vector.field(dim, float, shape=capacity)     # shifting displacement
+        self.wall_u = ti.Vector.field(dim, float, shape=())          # prescribed wall motion
+        self.wall_a = ti.Vector.field(dim, float, shape=())
+        self.diag = ti.field(float, shape=32)                        # per-step diagnostics
+
+        # Analytic geometry (penetration guard): container box and obstacle boxes
+        self.max_obstacles = 8
+        self.box_lo = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.box_hi = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.n_obstacles = ti.field(ti.i32, shape=())
+        self.open_top = ti.field(ti.i32, shape=())
+
     def set_parameters(self, h0: float, weight: str, mode: str):
         self.h0[None] = h0
         self.weight[None] = WEIGHTS[weight]
@@ -91,7 +110,7 @@ def _f64_ok() -> bool:
         return True
 
 
-def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None):
+def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None, anchor=None):
     """Copy a particle cloud (numpy arrays) into the fields; ids default to 0..n-1."""
     import numpy as np
     n = len(x)
@@ -105,14 +124,18 @@ def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None):
     f.state.normal.from_numpy(pad(np.asarray(zeros if normal is None else normal, dt), (f.dim,)))
     f.state.p.from_numpy(pad(np.asarray(np.zeros(n) if p is None else p, dt), ()))
     f.state.kind.from_numpy(pad(np.asarray(kind, np.int32), ()))
-    f.state.id.from_numpy(pad(np.asarray(np.arange(n) if ids is None else ids, np.int32), ()))
+    ids = np.arange(n) if ids is None else ids
+    f.state.id.from_numpy(pad(np.asarray(ids, np.int32), ()))
+    anchor = np.full(n, -1) if anchor is None else anchor
+    f.state.anchor.from_numpy(pad(np.asarray(anchor, np.int32), ()))
+    f.index_of.from_numpy(pad(np.argsort(ids).astype(np.int32), ()))
     f.n[None] = n
 
 
 def read_state(f: Fields) -> dict:
     """Particle state as numpy arrays (first n entries), in the current (cell) order."""
     n = f.n[None]
-    return {k: getattr(f.state, k).to_numpy()[:n] for k in ("x", "v", "p", "normal", "kind", "id")}
+    return {k: getattr(f.state, k).to_numpy()[:n] for k in ("x", "v", "p", "normal", "kind", "id", "anchor")}
 
 
 def _is_f64() -> bool:

@@ -24,7 +24,7 @@ import math
 
 import taichi as ti
 
-from .fields import (DUMMY, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, Fields)
+from .fields import (DUMMY, WALL, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, Fields)
 
 GAUSS_ALPHA = 6.25
 
@@ -73,6 +73,7 @@ class Stencils:
         # indices of the squared terms in the basis (Eqs. 11, 12)
         self.sq = (3, 5) if self.dim == 2 else (4, 6, 8)
         self.counts = ti.field(ti.i32, shape=3)
+        self.wall_linear = ti.field(ti.i32, shape=())
 
     # -- basis --------------------------------------------------------------------------
     @ti.func
@@ -180,6 +181,8 @@ class Stencils:
                 for k in range(self.f.nnbr[i]):
                     npts += self.usable(i, self.f.nbr[i, k])
                 quadratic = ti.cast(npts >= self.nb, ti.i32)
+                if self.f.state[i].kind == WALL and self.wall_linear[None]:
+                    quadratic = 0   # wall rows need first derivatives only
                 tries = 0
                 if npts >= self.dim + 1:
                     tries = 1 + quadratic

@@ -127,6 +127,7 @@ class CellList:
             self.f.scratch[s] = self.f.state[self.perm[s]]
         for s in range(self.f.n[None]):
             self.f.state[s] = self.f.scratch[s]
+            self.f.index_of[self.f.scratch[s].id] = s
 
     # -- neighbour lists --------------------------------------------------------------------
     @ti.kernel

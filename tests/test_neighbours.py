@@ -1,0 +1,114 @@
+"""Cell-list neighbour search (neighbours.py) against brute force; order, overflow, escape."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _core import core, load
+from taichi_fpm.fields import DUMMY, load_state, read_state
+from taichi_fpm.neighbours import NeighbourError
+
+
+def cloud(dim, n, h, seed):
+    """Random points in [0, 1]^dim, some exactly on cell faces and on the grid's edges."""
+    rng = np.random.default_rng(seed)
+    x = rng.random((n, dim))
+    x[:n // 8] = np.minimum(np.round(x[:n // 8] / h) * h, 1.0)  # on cell faces, corners
+    x[n // 8:n // 8 + 10] = 0.0                         # on the grid's lower edge
+    x[n // 8 + 10:n // 8 + 20] = 1.0                    # on the upper box face
+    x[n // 8 + 20:n // 8 + 40, 0] = 0.0                 # on one lower face only
+    kind = np.zeros(n, np.int32)
+    kind[-n // 10:] = DUMMY                             # dummies get no list
+    return x, kind
+
+
+@pytest.mark.parametrize("dim,n", [(2, 1000), (3, 2000)])
+def test_equals_brute_force(dim, n):
+    c = core(dim)
+    h = 0.1 if dim == 2 else 0.15
+    x, kind = cloud(dim, n, h, seed=dim)
+    # grid exactly on the cloud's box: points at 0 and 1 sit on its lower edge / a cell face
+    load_state(c.f, x, kind)
+    c.cl.set_grid(np.zeros(dim), np.ones(dim), h)
+    c.cl.update(h)
+    s = read_state(c.f)
+    nb, nn = c.f.nbr.to_numpy(), c.f.nnbr.to_numpy()
+    xs = s["x"]
+    d2 = ((xs[:, None, :] - xs[None, :, :]) ** 2).sum(-1)
+    assert sorted(s["id"]) == list(range(n))
+    assert np.allclose(xs, x[s["id"]], rtol=0, atol=0)   # the reorder moves whole particles
+    for i in range(n):
+        if s["kind"][i] == DUMMY:
+            assert nn[i] == 0
+            continue
+        got = nb[i, :nn[i]]
+        assert got[0] == i
+        assert len(set(got)) == len(got), f"duplicates in the list of {i}"
+        assert set(got) == set(np.nonzero(d2[i] < h * h)[0]), f"particle {i}"
+    assert nn[:n].max() > 10     # the test saw real neighbourhoods
+
+
+@pytest.mark.parametrize("dim", (2, 3))
+def test_deterministic_cell_sorted_order(dim):
+    c = core(dim)
+    h = 0.1
+    x, kind = cloud(dim, 1200, h, seed=10 + dim)
+    rng = np.random.default_rng(0)
+    x = x[rng.permutation(len(x))]
+    s1 = load(c, x, kind, radius=h)
+    nb1 = c.f.nbr.to_numpy()[:len(x)].copy()
+    assert c.cl.order_is_sorted()
+    assert sorted(s1["id"]) == list(range(len(x)))
+    # cell ids recomputed from the positions are non-decreasing in the new order
+    cell = np.floor((s1["x"] - c.cl.lo) / h).astype(int)
+    gn = c.cl.grid_n.to_numpy()
+    lin = cell[:, dim - 1]
+    for a in range(dim - 2, -1, -1):
+        lin = lin * gn[a] + cell[:, a]
+    assert np.all(np.diff(lin) >= 0)
+    c.cl.update(h)   # second update of the same cloud: nothing moves, same lists
+    s2 = read_state(c.f)
+    assert np.array_equal(s1["id"], s2["id"])
+    assert np.array_equal(nb1, c.f.nbr.to_numpy()[:len(x)])
+    # reloading the same cloud from scratch gives the same order again
+    s3 = load(c, x, kind, radius=h)
+    assert np.array_equal(s1["id"], s3["id"])
+
+
+@pytest.mark.parametrize("dim", (2, 3))
+def test_overflow_raises(dim):
+    c = core(dim)
+    cap = c.f.max_neighbours
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.random((200, dim)), 0.5 + 0.01 * rng.random((cap + 5, dim))])
+    with pytest.raises(NeighbourError, match=f"lists hold {cap}"):
+        load(c, x, np.zeros(len(x)), radius=0.1)
+    # exactly at capacity (self + cap - 1 others) is fine
+    x = 0.5 + 0.01 * rng.random((cap, dim))
+    load(c, x, np.zeros(len(x)), radius=0.1)
+    assert c.f.nnbr.to_numpy()[:cap].min() == cap
+
+
+@pytest.mark.parametrize("dim", (2, 3))
+def test_particle_outside_grid_raises(dim):
+    c = core(dim)
+    rng = np.random.default_rng(4)
+    x = rng.random((300, dim))
+    x[17, 0] = 1.5
+    load_state(c.f, x, np.zeros(300, np.int32))
+    c.cl.set_grid(np.zeros(dim), np.ones(dim), 0.1)
+    with pytest.raises(NeighbourError, match="left the domain .*particle id 17"):
+        c.cl.update(0.1)
+    x[17, 0] = -1e-9
+    load_state(c.f, x, np.zeros(300, np.int32))
+    with pytest.raises(NeighbourError, match="particle id 17"):
+        c.cl.update(0.1)
+
+
+def test_radius_larger_than_cell_raises():
+    c = core(2)
+    x = np.random.default_rng(5).random((50, 2))
+    load_state(c.f, x, np.zeros(50, np.int32))
+    c.cl.set_grid(np.zeros(2), np.ones(2), 0.1)
+    with pytest.raises(NeighbourError, match="exceeds the cell size"):
+        c.cl.update(0.11)

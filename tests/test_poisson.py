@@ -1,0 +1,127 @@
+"""Manufactured Poisson problem through PressureRows + BiCGSTAB, and BiCGSTAB's own contract.
+
+Unit square of fluid (jittered +-15 % dx) with wall particles: Dirichlet rows on the top fluid
+row, Neumann rows (n . grad p = g_n) on every wall particle, Laplacian rows elsewhere;
+p = sin(pi x) cos(pi y) + x y.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from _core import box_cloud, core, load, set_values
+from taichi_fpm.fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN,
+                               ROW_NONE, WALL)
+
+
+def pex(x):
+    return np.sin(np.pi * x[:, 0]) * np.cos(np.pi * x[:, 1]) + x[:, 0] * x[:, 1]
+
+
+def grad(x):
+    return np.stack([np.pi * np.cos(np.pi * x[:, 0]) * np.cos(np.pi * x[:, 1]) + x[:, 1],
+                     -np.pi * np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1]) + x[:, 0]], 1)
+
+
+def lap(x):
+    return -2 * np.pi ** 2 * np.sin(np.pi * x[:, 0]) * np.cos(np.pi * x[:, 1])
+
+
+def solve(weight, mode, dx, max_iterations=5000, tol=1e-10):
+    c = core(2)
+    f = c.f
+    sc, x, kind, normal = box_cloud(2, dx, 3.0, jitter=0.15, seed=0, open_top=True)
+    h0 = sc.h0
+    s = load(c, x, kind, normal, radius=h0)
+    f.set_parameters(h0, weight, mode)
+    counts = c.st.build()
+    xs, k = s["x"], s["kind"]
+    n = len(xs)
+    row = np.full(n, ROW_NONE, np.int32)
+    rhs = np.zeros(n)
+    top = (k == FLUID) & (xs[:, 1] > 1 - dx)
+    inner = (k == FLUID) & ~top
+    row[inner], rhs[inner] = ROW_INTERIOR, lap(xs[inner])
+    row[top], rhs[top] = ROW_DIRICHLET, pex(xs[top])
+    wl = k == WALL
+    row[wl], rhs[wl] = ROW_NEUMANN, (grad(xs[wl]) * s["normal"][wl]).sum(1)
+    set_values(f.row, row, f.capacity)
+    set_values(f.rhs, rhs, f.capacity)
+    f.sol.fill(0.0)
+    c.rows.assemble()
+    r = c.bi.solve(tol, max_iterations)
+    p = f.sol.to_numpy()[:n]
+    m = k != DUMMY
+    err = math.sqrt(np.mean((p[m] - pex(xs[m])) ** 2) / np.mean(pex(xs[m]) ** 2))
+    return r, err, counts, n
+
+
+DX = (0.05, 0.025, 0.0125)
+
+
+@pytest.mark.parametrize("weight,mode", [("gaussian", "diffuse"), ("spline4", "full")])
+def test_manufactured_poisson_converges(weight, mode):
+    res = [solve(weight, mode, dx) for dx in DX]
+    for (r, err, counts, n), dx in zip(res, DX):
+        print(f"\n{mode}/{weight} dx={dx}: {n} particles, {counts}, {r.describe()}, "
+              f"rel L2 error {err:.3e}")
+        assert r.converged and r.restarts == 0, r.describe()
+        assert r.iterations < 5 / dx   # measured 64-84 / 108-160 / 208-304 iterations
+    errs = np.array([e for _, e, _, _ in res])
+    order = np.log(errs[:-1] / errs[1:]) / math.log(2.0)
+    print("orders", order)
+    # measured rel L2 errors: diffuse/gaussian 1.32e-2, 3.02e-3, 6.85e-4 (orders 2.1, 2.1);
+    # full/spline4 1.15e-2, 1.39e-3, 2.77e-4 (orders 3.0, 2.3).  Bound 1.5: margin for
+    # the jitter and the nondeterministic iterate (parallel reductions).
+    assert order.min() >= 1.5, order
+    assert errs[-1] < 2e-3
+
+
+def test_inconsistent_pair_diffuse_spline4():
+    """(diffuse, spline4) gives a PPE operator with eigenvalues of negative real part
+    (METHOD.md §7): BiCGSTAB fails or needs many times the iterations of a consistent pair.
+    This is the test that catches a bad default pairing.
+
+    Measured at dx = 0.05: 2576 iterations (rel L2 error 0.10) against 64 for (diffuse,
+    gaussian) and 84 for (full, spline4); at dx = 0.025 it does not converge in 5000.
+    """
+    ref, ref_err, _, _ = solve("gaussian", "diffuse", 0.05)
+    cap = 15 * ref.iterations
+    r, err, _, _ = solve("spline4", "diffuse", 0.05, max_iterations=cap)
+    print(f"\nreference {ref.describe()}; diffuse/spline4 {r.describe()}, error {err:.3e}")
+    assert ref.converged
+    assert not r.converged, f"diffuse/spline4 converged in {r.iterations} <= {cap} iterations"
+
+
+def identity_system(c, n, values):
+    """n identity rows (Dirichlet rows of isolated particles): A = I."""
+    f = c.f
+    x = np.stack([np.arange(n) * 1.0, np.zeros(n)], 1)     # spacing 1 > radius: no neighbours
+    s = load(c, x, np.full(n, FLUID), radius=0.5)
+    set_values(f.row, np.full(n, ROW_DIRICHLET, np.int32), f.capacity)
+    b = values(s["x"])
+    set_values(f.rhs, b, f.capacity)
+    c.rows.assemble()
+    return b
+
+
+def test_warm_start_at_solution_needs_no_iteration():
+    c = core(2)
+    b = identity_system(c, 50, lambda x: 1.0 + np.sin(x[:, 0]))
+    set_values(c.f.sol, b, c.f.capacity)
+    r = c.bi.solve(1e-10, 100)
+    assert r.converged and r.iterations == 0 and r.residual == 0.0, r.describe()
+    assert np.array_equal(c.f.sol.to_numpy()[:50], b)
+    # from zero, A = I converges in one iteration
+    c.f.sol.fill(0.0)
+    r = c.bi.solve(1e-10, 100)
+    assert r.converged and r.iterations <= 4, r.describe()   # 1, rounded up to check_every
+    assert np.allclose(c.f.sol.to_numpy()[:50], b, rtol=0, atol=1e-12)
+
+
+def test_non_convergent_solve_reports_failure():
+    r0, _, _, _ = solve("gaussian", "diffuse", 0.05, max_iterations=2)
+    assert not r0.converged and r0.iterations == 2 and r0.residual > 1e-10
+    assert "did NOT converge" in r0.describe()
