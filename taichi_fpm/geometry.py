@@ -33,6 +33,8 @@ class Particles:
     kind: np.ndarray     # (N,) FLUID / WALL / DUMMY
     normal: np.ndarray   # (N, dim) outward unit normal for walls, 0 elsewhere
     removed_in_obstacles: int = 0
+    anchor: np.ndarray = None  # (N,) for a dummy, the index of the wall particle it backs; -1
+
 
     @property
     def n(self) -> int:
@@ -209,4 +211,18 @@ def build_particles(scene: Scene) -> Particles:
                            np.full(len(dummies), DUMMY)]).astype(np.int32)
     normal = np.zeros_like(x)
     normal[len(fluid):len(fluid) + len(pts)] = nrms
-    return Particles(x=x, kind=kind, normal=normal, removed_in_obstacles=removed)
+    anchor = np.full(len(x), -1, np.int64)
+    anchor[len(fluid) + len(pts):] = len(fluid) + nearest(dummies, pts)
+    return Particles(x=x, kind=kind, normal=normal, removed_in_obstacles=removed,
+                     anchor=anchor)
+
+
+def nearest(points: np.ndarray, targets: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Index of the nearest target for every point (chunked brute force; runs once)."""
+    out = np.empty(len(points), np.int64)
+    t2 = (targets ** 2).sum(1)
+    for a in range(0, len(points), chunk):
+        p = points[a:a + chunk]
+        d = t2[None, :] - 2.0 * p @ targets.T
+        out[a:a + chunk] = np.argmin(d, axis=1)
+    return out

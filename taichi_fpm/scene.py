@@ -88,6 +88,10 @@ class Discretisation:
     dummy_layers: int = key(0, kind="int", nonneg=True,
                             doc="layers of dummy particles behind each wall (count in the "
                                 "kernel sum only); 0 = enough to reach depth h0")
+    wall_basis: str = key("quadratic", kind="str", choices=("quadratic", "linear"),
+                          doc="MLS basis at wall particles (their rows need first derivatives)")
+    wall_guard: float = key(0.25, kind="float", positive=True, maximum=1.0,
+                            doc="penetration guard: fluid is kept this fraction of dx from walls")
     max_neighbours: int = key(0, kind="int", nonneg=True,
                               doc="neighbour-list capacity per particle; 0 = estimated from "
                                   "the support ratio")
@@ -100,6 +104,20 @@ class FreeSurface:
     asymmetry: float = key(0.07, kind="float", nonneg=True,
                            doc="and |sum w (r_j - r_i)| / (h0 sum w) above this "
                                "(0 disables the asymmetry test)")
+    sparse: float = key(0.80, kind="float", minimum=0.0, maximum=1.0,
+                        doc="surface regardless of asymmetry if n_i < sparse n0 "
+                            "(thin sheets, drops)")
+    min_wet: int = key(6, kind="int", nonneg=True,
+                       doc="a wall particle with fewer fluid neighbours is dry")
+
+
+@dataclass
+class Shifting:
+    enabled: bool = key(True, kind="bool", doc="particle shifting (Xu et al. 2009)")
+    coefficient: float = key(0.04, kind="float", nonneg=True,
+                             doc="C in dr = C U_max dt sum_j (rbar/r_ij)^2 e_ij")
+    limit: float = key(0.1, kind="float", positive=True,
+                       doc="largest shift per step, as a fraction of dx")
 
 
 @dataclass
@@ -118,6 +136,8 @@ class Solver:
     tolerance: float = key(1.0e-6, kind="float", positive=True,
                            doc="BiCGSTAB stop: relative residual of the row-scaled system")
     max_iterations: int = key(1000, kind="int", positive=True, doc="BiCGSTAB iteration cap")
+    clamp_negative: bool = key(False, kind="bool",
+                               doc="set negative pressures to zero before the projection")
     check_every: int = key(4, kind="int", positive=True,
                            doc="iterations between convergence checks (host reads)")
 
@@ -147,6 +167,7 @@ class Scene:
     material: Material = key(Material, kind="section", doc="fluid properties")
     obstacles: list = key([], kind="list", item=Box, doc="solid boxes inside the tank")
     free_surface: FreeSurface = key(FreeSurface, kind="section", doc="free-surface detection")
+    shifting: Shifting = key(Shifting, kind="section", doc="particle shifting (METHOD.md §4)")
     time: Time = key(Time, kind="section", doc="time stepping")
     solver: Solver = key(Solver, kind="section", doc="pressure solve")
     output: Output = key(Output, kind="section", doc="what a run writes")
@@ -266,7 +287,7 @@ def _section(cls, data, src, path, dim):
 
 def _cls(owner, name):
     return {"container": Container, "discretisation": Discretisation, "material": Material,
-            "free_surface": FreeSurface, "time": Time, "solver": Solver,
+            "free_surface": FreeSurface, "shifting": Shifting, "time": Time, "solver": Solver,
             "output": Output}[name]
 
 

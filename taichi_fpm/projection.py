@@ -1,0 +1,219 @@
+"""The projection step (paper §2.2, METHOD.md §1) on the MLS stencils.
+
+Kernels, in the order of one step n -> n+1:
+  advect                 r^{n+1} = r^n + dt u^n (Eq. 3), with the penetration guard (§3)
+  intermediate_velocity  u~ = u^n + dt nu Lap u^n + dt f (Eq. 4); walls u~_w = u_w + dt (f - a_w)
+  pressure_rows          row types and right sides of Eq. 7 with Eq. 9 at walls
+  project                u^{n+1} = u~ - dt/rho grad p^{n+1} (Eq. 5); ballistic particles
+  shift                  optional particle shifting with a first-order Taylor velocity fix
+"""
+import taichi as ti
+
+from .fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN, ROW_NONE,
+                     STENCIL_NONE, STENCIL_QUADRATIC, WALL, Fields)
+
+# slots of Fields.diag
+D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, \
+    D_DRY, D_NAN, D_NAN_AT, D_ESCAPED, D_SHIFT_MAX = range(12)
+
+
+@ti.data_oriented
+class Projection:
+    def __init__(self, fields: Fields):
+        self.f = fields
+        self.dim = fields.dim
+
+    # -- analytic walls ---------------------------------------------------------------------
+    @ti.func
+    def wall_distance(self, x):
+        """Signed distance to the nearest wall (positive in the fluid) and the unit normal
+        pointing into the fluid there."""
+        lo, hi = self.f.box_lo[0], self.f.box_hi[0]
+        d = 1e30
+        n = ti.Vector.zero(float, self.dim)
+        for a in ti.static(range(self.dim)):
+            if x[a] - lo[a] < d:
+                d = x[a] - lo[a]
+                n = ti.Vector.zero(float, self.dim)
+                n[a] = 1.0
+            if (a < self.dim - 1 or self.f.open_top[None] == 0) and hi[a] - x[a] < d:
+                d = hi[a] - x[a]
+                n = ti.Vector.zero(float, self.dim)
+                n[a] = -1.0
+        for b in range(1, self.f.n_obstacles[None] + 1):
+            c = 0.5 * (self.f.box_lo[b] + self.f.box_hi[b])
+            h = 0.5 * (self.f.box_hi[b] - self.f.box_lo[b])
+            r = x - c
+            q = ti.abs(r) - h
+            qp = ti.max(q, 0.0)
+            db = qp.norm()
+            nb = ti.Vector.zero(float, self.dim)
+            if db > 0.0:           # outside the box: towards the closest point
+                nb = qp * ti.math.sign(r) / db
+            else:                  # inside: out through the nearest face
+                db = q.max()
+                for a in ti.static(range(self.dim)):
+                    if q[a] == db:
+                        nb = ti.Vector.zero(float, self.dim)
+                        nb[a] = ti.math.sign(r[a])
+            if db < d:
+                d = db
+                n = nb
+        return d, n
+
+    # -- Eq. 3 and the penetration guard -----------------------------------------------------
+    @ti.kernel
+    def advect(self, dt: float, guard: float):
+        """Move fluid (Eq. 3); a particle closer than `guard` to a wall is put back to that
+        distance and loses its velocity into the wall."""
+        self.f.diag[D_PENETRATION] = 0.0
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                x = self.f.state[i].x + dt * self.f.state[i].v
+                d, n = self.wall_distance(x)
+                if d < guard:
+                    x += (guard - d) * n
+                    v = self.f.state[i].v
+                    vn = (v - self.f.wall_u[None]).dot(n)
+                    if vn < 0.0:
+                        self.f.state[i].v = v - vn * n
+                    self.f.diag[D_PENETRATION] += 1.0
+                self.f.state[i].x = x
+
+    # -- Eq. 4 -------------------------------------------------------------------------------
+    @ti.kernel
+    def intermediate_velocity(self, dt: float, nu: float, g: ti.types.vector(3, float)):
+        f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
+        for i in range(self.f.n[None]):
+            kind = self.f.state[i].kind
+            ut = ti.Vector.zero(float, self.dim)
+            if kind == FLUID:
+                lap = ti.Vector.zero(float, self.dim)
+                if nu > 0.0 and self.f.stencil[i] == STENCIL_QUADRATIC:
+                    for k in range(self.f.nnbr[i]):
+                        lap += self.f.c_lap[i, k] * self.f.state[self.f.nbr[i, k]].v
+                ut = self.f.state[i].v + dt * (nu * lap + f)
+            elif kind == WALL:
+                # consistent with Eq. 9: otherwise div u~ is spuriously non-zero at walls
+                ut = self.f.wall_u[None] + dt * (f - self.f.wall_a[None])
+            self.f.u_tilde[i] = ut
+
+    # -- Eq. 7 with Eq. 9 --------------------------------------------------------------------
+    @ti.kernel
+    def pressure_rows(self, dt: float, rho: float, g: ti.types.vector(3, float)):
+        f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
+        for c in ti.static([D_SURFACE, D_FALLBACK, D_BALLISTIC, D_DRY, D_NSUM, D_NINTERIOR]):
+            self.f.diag[c] = 0.0
+        for i in range(self.f.n[None]):
+            kind = self.f.state[i].kind
+            row = ROW_NONE
+            rhs = 0.0
+            if kind == FLUID:
+                st = self.f.stencil[i]
+                if st == STENCIL_NONE:
+                    self.f.diag[D_BALLISTIC] += 1.0
+                elif st != STENCIL_QUADRATIC:
+                    self.f.diag[D_FALLBACK] += 1.0
+                if self.f.surface[i] or st != STENCIL_QUADRATIC:
+                    row = ROW_DIRICHLET            # p = 0 on the free surface (§2.5)
+                    if self.f.surface[i]:
+                        self.f.diag[D_SURFACE] += 1.0
+                else:
+                    row = ROW_INTERIOR
+                    div = 0.0
+                    for k in range(self.f.nnbr[i]):
+                        div += self.f.c_grad[i, k].dot(self.f.u_tilde[self.f.nbr[i, k]])
+                    rhs = rho / dt * div
+                    self.f.diag[D_NSUM] += self.f.nsum[i]
+                    self.f.diag[D_NINTERIOR] += 1.0
+            elif kind == WALL:
+                if self.f.active[i] and self.f.stencil[i] != STENCIL_NONE:
+                    row = ROW_NEUMANN
+                    rhs = rho * self.f.state[i].normal.dot(f - self.f.wall_a[None])
+                else:
+                    self.f.diag[D_DRY] += 1.0
+            self.f.row[i] = row
+            self.f.rhs[i] = rhs
+            p0 = self.f.state[i].p                  # warm start from p^n
+            if row == ROW_NONE or row == ROW_DIRICHLET:
+                p0 = 0.0
+            self.f.sol[i] = p0
+
+    # -- Eq. 5 -------------------------------------------------------------------------------
+    @ti.kernel
+    def project(self, dt: float, rho: float, g: ti.types.vector(3, float), clamp: ti.i32):
+        f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
+        self.f.diag[D_UMAX] = 0.0
+        self.f.diag[D_NAN] = 0.0
+        for i in range(self.f.n[None]):
+            p = self.f.sol[i]
+            if self.f.row[i] == ROW_NONE or (clamp and p < 0.0):
+                p = 0.0
+            self.f.sol[i] = p
+            self.f.state[i].p = p
+        for i in range(self.f.n[None]):
+            kind = self.f.state[i].kind
+            if kind == FLUID:
+                v = ti.Vector.zero(float, self.dim)
+                if self.f.stencil[i] == STENCIL_NONE:
+                    v = self.f.state[i].v + dt * f    # ballistic: gravity only, p = 0
+                else:
+                    gp = ti.Vector.zero(float, self.dim)
+                    for k in range(self.f.nnbr[i]):
+                        gp += self.f.c_grad[i, k] * self.f.sol[self.f.nbr[i, k]]
+                    v = self.f.u_tilde[i] - dt / rho * gp
+                self.f.state[i].v = v
+                speed = v.norm()
+                if not (speed < 1e30):   # catches NaN and inf
+                    self.f.diag[D_NAN] += 1.0
+                    self.f.diag[D_NAN_AT] = ti.cast(self.f.state[i].id, float)
+                else:
+                    ti.atomic_max(self.f.diag[D_UMAX], speed)
+            elif kind == WALL:
+                self.f.state[i].v = self.f.wall_u[None]
+
+    # -- particle shifting (METHOD.md §4) ---------------------------------------------------
+    @ti.kernel
+    def shift(self, coefficient: float, alpha: float, limit: float, dx: float):
+        """Particle shifting after Xu et al. (2009): dr_i = C alpha sum_j (rbar_i/r_ij)^2 e_ij
+        over fluid and wall neighbours closer than 2 dx (e_ij = unit vector from j to i,
+        rbar_i their mean distance, alpha = U_max dt); on the free surface only the tangential
+        part. Then the first-order Taylor fix u_i += (dr_i . grad) u_i."""
+        self.f.diag[D_SHIFT_MAX] = 0.0
+        for i in range(self.f.n[None]):
+            dr = ti.Vector.zero(float, self.dim)
+            if self.f.state[i].kind == FLUID and self.f.stencil[i] != STENCIL_NONE:
+                xi = self.f.state[i].x
+                R = ti.Vector.zero(float, self.dim)
+                rsum, cnt = 0.0, 0
+                for k in range(1, self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    r = xi - self.f.state[j].x
+                    d = r.norm()
+                    if self.f.state[j].kind != DUMMY and d < 2.0 * dx and d > 0.0:
+                        rsum += d
+                        cnt += 1
+                        R += r / (d * d * d)
+                if cnt > 0:
+                    rbar = rsum / cnt
+                    dr = coefficient * alpha * rbar * rbar * R
+                if self.f.surface[i]:
+                    gn = self.f.grad_n[i]
+                    nrm = -gn / ti.max(gn.norm(), 1e-30)   # outward surface normal
+                    dr -= dr.dot(nrm) * nrm
+                m = dr.norm()
+                if m > limit:
+                    dr *= limit / m
+                ti.atomic_max(self.f.diag[D_SHIFT_MAX], dr.norm())
+            self.f.shift[i] = dr
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                dr = self.f.shift[i]
+                du = ti.Vector.zero(float, self.dim)
+                for k in range(self.f.nnbr[i]):
+                    du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
+                self.f.u_tilde[i] = self.f.state[i].v + du   # u_tilde as scratch
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                self.f.state[i].x += self.f.shift[i]
+                self.f.state[i].v = self.f.u_tilde[i]

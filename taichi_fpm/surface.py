@@ -1,0 +1,122 @@
+"""Free-surface detection (Eqs. 28-29) and the wet/dry state of wall particles.
+
+n_i = sum_j w(|r_i - r_j| / h0) over all neighbours (fluid, wall and dummy, the particle
+itself included).  The paper's test n_i < beta n0 alone flags interior particles once the
+cloud is disordered (METHOD.md §7), so a particle is free surface when
+
+    n_i < sparse n0                                     (clearly thin: sheets, drops), or
+    n_i < beta n0  and  |sum_j w_ij (r_j - r_i)| / (h0 sum_j w_ij) > asymmetry.
+
+A wall particle that fails the same test, or that has fewer than ``min_wet`` fluid
+neighbours, is dry: it drops out of the PPE and of every stencil (METHOD.md §3).
+"""
+import numpy as np
+import taichi as ti
+
+from .fields import DUMMY, FLUID, WALL, Fields
+from .mls import weight_terms
+
+
+def lattice_kernel_sum(dim: int, support_ratio: float, weight: str) -> float:
+    """n0: the kernel sum of an interior particle of the initial square/cubic lattice."""
+    from .fields import WEIGHTS
+    r = int(np.ceil(support_ratio))
+    g = np.stack(np.meshgrid(*[np.arange(-r, r + 1)] * dim, indexing="ij"), -1).reshape(-1, dim)
+    q = np.linalg.norm(g, axis=1) / support_ratio
+    q = q[q < 1.0]
+    code = WEIGHTS[weight]
+    if code == 0:
+        w = np.exp(-6.25 * q * q)
+    elif code == 1:
+        w = 1 - 6 * q**2 + 8 * q**3 - 3 * q**4
+    else:
+        s = 1 - q * q
+        w = np.where(s > 1e-3, np.exp(1 - 1 / np.maximum(s, 1e-3) ** 2), 0.0)
+    return float(w.sum())
+
+
+@ti.data_oriented
+class SurfaceDetector:
+    def __init__(self, fields: Fields):
+        self.f = fields
+        self.dim = fields.dim
+        self.n0 = ti.field(float, shape=())
+        self.beta = ti.field(float, shape=())
+        self.sparse = ti.field(float, shape=())
+        self.asym = ti.field(float, shape=())
+        self.min_wet = ti.field(ti.i32, shape=())
+
+    def configure(self, n0, beta, sparse, asymmetry, min_wet):
+        self.n0[None], self.beta[None], self.sparse[None] = n0, beta, sparse
+        self.asym[None], self.min_wet[None] = asymmetry, min_wet
+
+    @ti.func
+    def counts(self, i, j) -> ti.i32:
+        """Does j count in i's kernel sum?  Dry walls do not, nor the dummies behind them,
+        so a fluid particle sliding over a dry floor still sees its own free surface."""
+        ok = 1
+        kj = self.f.state[j].kind
+        if kj == WALL:
+            ok = self.f.active[j]
+        elif kj == DUMMY:
+            a = self.f.state[j].anchor
+            if a >= 0:
+                ok = self.f.active[self.f.index_of[a]]
+        return ok
+
+    @ti.func
+    def sums(self, i, use_state: ti.template()):
+        h0 = self.f.h0[None]
+        s = 0.0
+        m = ti.Vector.zero(float, self.dim)
+        g = ti.Vector.zero(float, self.dim)
+        nfluid = 0
+        xi = self.f.state[i].x
+        for k in range(self.f.nnbr[i]):
+            j = self.f.nbr[i, k]
+            if ti.static(not use_state) or self.counts(i, j):
+                r = self.f.state[j].x - xi
+                w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / h0)
+                s += w
+                m += w * r
+                g += -wq * r / (h0 * h0)
+                if self.f.state[j].kind == FLUID and j != i:
+                    nfluid += 1
+        a = m.norm() / (h0 * ti.max(s, 1e-30))
+        n0 = self.n0[None]
+        surf = 0
+        if s < self.sparse[None] * n0 or (s < self.beta[None] * n0 and a > self.asym[None]):
+            surf = 1
+        return s, g, surf, nfluid
+
+    @ti.kernel
+    def _walls(self):
+        """Wet/dry walls: the surface test over all neighbours, and enough fluid nearby."""
+        for i in range(self.f.n[None]):
+            kind = self.f.state[i].kind
+            if kind == WALL:
+                s, g, surf, nfluid = self.sums(i, False)
+                if nfluid < self.min_wet[None]:
+                    surf = 1
+                self.f.surface[i] = surf
+                self.f.active[i] = 1 - surf
+                self.f.nsum[i] = s
+                self.f.grad_n[i] = g
+            elif kind == DUMMY:
+                self.f.surface[i] = 0
+                self.f.active[i] = 0
+
+    @ti.kernel
+    def _fluid(self):
+        """Fluid: kernel sum over fluid, wet walls and the dummies behind wet walls."""
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                s, g, surf, nfluid = self.sums(i, True)
+                self.f.surface[i] = surf
+                self.f.active[i] = 1
+                self.f.nsum[i] = s
+                self.f.grad_n[i] = g
+
+    def detect(self):
+        self._walls()
+        self._fluid()

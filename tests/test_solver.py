@@ -1,0 +1,69 @@
+"""Projection solver regression: a coarse hydrostatic tank must stay at rest.
+
+The reference pressure is rho g (h_s - y) with h_s the initial level of the top particle row:
+that is where the method imposes p = 0 (METHOD.md §1 step 6).  Measured against the block top
+instead, the error is dx / (2 H) by construction (2.5 % here), which says nothing about the
+solver.
+"""
+import numpy as np
+import pytest
+
+from taichi_fpm.scene import load_scene
+from taichi_fpm.simulation import Simulation, SimulationError
+
+RHO, G = 1000.0, 9.81
+
+
+@pytest.fixture(scope="module")
+def tank():
+    # 20 x 10 particles, 0.6 s of simulated time (about 600 steps at dt_max = 1 ms)
+    sc = load_scene("scenes/hydrostatic_tank.yaml",
+                    ["discretisation.dx=0.02", "time.end=0.6", "container.upper=[0.4, 0.3]"])
+    sim = Simulation(sc, log=lambda *a: None)
+    s0 = sim.state()
+    fl0 = s0["kind"] == 0
+    level0 = s0["x"][fl0, 1].max()
+    infos = []
+    while sim.t < sc.time.end - 1e-12:
+        infos.append(sim.step())
+    return sim, level0, infos
+
+
+def test_tank_stays_at_rest(tank):
+    sim, level0, infos = tank
+    h = level0
+    # |u| <= 1 % of sqrt(g h) is the issue's bound; the solver does ~1e-7 m/s: bound 1e-4 of it
+    assert max(i.umax for i in infos) < 1e-4 * np.sqrt(G * h)
+    assert all(i.ppe.converged for i in infos)
+
+
+def test_tank_pressure_is_hydrostatic(tank):
+    sim, level0, infos = tank
+    s = sim.state()
+    fl = s["kind"] == 0
+    err = s["p"][fl] - RHO * G * (level0 - s["x"][fl, 1])
+    rms = np.sqrt(np.mean(err ** 2)) / (RHO * G * level0)
+    # issue bound 1 %; measured ~1e-6: the PPE tolerance (1e-6) sets the floor, bound 1e-4
+    assert rms < 1e-4, rms
+
+
+def test_tank_surface_level_and_flags(tank):
+    sim, level0, infos = tank
+    s = sim.state()
+    fl = s["kind"] == 0
+    y = s["x"][fl, 1]
+    assert abs(y.max() - level0) < 0.5 * sim.dx
+    flagged = s["surface"][fl] == 1
+    # nothing below the top two layers is free surface
+    assert not np.any(flagged & (y < level0 - 1.5 * sim.dx))
+    assert flagged.sum() >= 0.8 * (0.4 / sim.dx)   # (nearly) the whole top row is
+
+
+def test_divergence_stops_with_a_message():
+    sc = load_scene("scenes/hydrostatic_tank.yaml",
+                    ["discretisation.dx=0.02", "time.dt_min=1e-3", "time.dt_max=2e-3",
+                     "gravity=[2000.0, -9.81]"])
+    sim = Simulation(sc, log=lambda *a: None)
+    with pytest.raises(SimulationError, match=r"step \d+, t = "):
+        for _ in range(50):
+            sim.step()
