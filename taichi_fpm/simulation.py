@@ -85,7 +85,7 @@ class Simulation:
         if s.container.open_top:
             hi[-1] += (self.geometry.hi - self.geometry.lo)[-1]
         self.cells = CellList(self.f, cells_for_box(lo, hi, self.h0))
-        self.cells.set_grid(lo, hi, self.h0)
+        self.cells.set_grid(lo, hi, self.h0 * (1.0 + 1e-6))  # f32 rounding never below h0
         self.stencils = Stencils(self.f)
         self.stencils.wall_linear[None] = int(d.wall_basis == "linear")
         self.surface = SurfaceDetector(self.f)

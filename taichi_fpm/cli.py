@@ -1,0 +1,208 @@
+"""Command line: ``taichi-fpm check | run | validate | scene-docs``.
+
+Exit codes: 0 fine, 1 the simulation failed, 2 bad input (scene file, options), 130 Ctrl-C.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .backend import ARCHES, PRECISIONS
+from .scene import SceneError, load_scene, scene_docs
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _overrides(args) -> list[str]:
+    ov = list(args.set or [])
+    if getattr(args, "precision", None):
+        ov.append(f"precision={args.precision}")
+    return ov
+
+
+def _load(args):
+    return load_scene(args.scene, _overrides(args))
+
+
+def _err(msg: str) -> None:
+    print(f"taichi-fpm: {msg}", file=sys.stderr)
+
+
+def _stats(a):
+    if a.size == 0:
+        return "-"
+    return f"min {a.min()}, mean {a.mean():.1f}, max {a.max()}"
+
+
+# -- check --------------------------------------------------------------------------------------
+def cmd_check(args) -> int:
+    from .geometry import KIND_NAMES, build_particles
+    scene = _load(args)
+    P = build_particles(scene)
+    print(f"scene {scene.name} ({scene.source}): {scene.dimension}D, precision {scene.precision}")
+    counts = {name: P.count(k) for k, name in KIND_NAMES.items()}
+    print("particles: " + ", ".join(f"{n} {name}" for name, n in counts.items())
+          + f" ({P.n} in all)")
+    if P.removed_in_obstacles:
+        print(f"  ({P.removed_in_obstacles} fluid particles seeded inside obstacles removed)")
+    from .runner import start_backend
+    be = start_backend(args.arch, scene.precision)
+    print(be.describe())
+    from .fields import FLUID, WALL
+    from .simulation import Simulation
+    sim = Simulation(scene, particles=P, log=print)
+    print(f"dx = {sim.dx:g} m, h0 = {sim.h0:g} m (support ratio "
+          f"{scene.discretisation.support_ratio:g}), n0 = {sim.n0:.6g}")
+    sim.cells.update(sim.h0)
+    n = sim.f.n[None]
+    nn = sim.f.nnbr.to_numpy()[:n]
+    kind = sim.f.state.kind.to_numpy()[:n]
+    print(f"neighbours per particle (within h0): fluid {_stats(nn[kind == FLUID])}; "
+          f"wall {_stats(nn[kind == WALL])}")
+    print(f"neighbour-list capacity: {sim.f.max_neighbours} per particle")
+    print(f"expected first dt: {sim.dt:.3e} s (dt_max {scene.time.dt_max:g} s); end time "
+          f"{scene.time.end:g} s")
+    print("ok")
+    return 0
+
+
+# -- run ----------------------------------------------------------------------------------------
+def _run(scene, args) -> tuple[int, Path]:
+    from .runner import run
+    out = Path(args.out) if args.out else Path("renders") / scene.name
+    rc = run(scene, out, arch=args.arch, video=not args.no_video, end_time=args.end_time,
+             progress=not args.quiet)
+    return rc, out
+
+
+def _report(rc, out):
+    what = {0: "finished", 1: "FAILED", 130: "interrupted"}.get(rc, f"exit {rc}")
+    print(f"run {what}; outputs in {out}/ (log.txt, steps.jsonl, probes.csv, summary.json, "
+          f"final_state.npz{', animation.mp4' if (out / 'animation.mp4').exists() else ''})")
+
+
+def cmd_run(args) -> int:
+    scene = _load(args)
+    rc, out = _run(scene, args)
+    _report(rc, out)
+    return rc
+
+
+# -- validate -----------------------------------------------------------------------------------
+def _find_scene(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    for base in (Path.cwd(), REPO_ROOT):
+        cand = base / "scenes" / f"{name}.yaml"
+        if cand.exists():
+            return cand
+    return Path("scenes") / f"{name}.yaml"  # load_scene reports it cannot be read
+
+
+def cmd_validate(args) -> int:
+    import numpy as np
+    from .probes import read_probes
+    from .validation import front_errors, height_errors, plot_dam_break
+    args.scene = str(_find_scene(args.case))
+    scene = _load(args)
+    rc, out = _run(scene, args)
+    _report(rc, out)
+    try:
+        pr = read_probes(out / "probes.csv")
+    except (OSError, ValueError) as e:
+        _err(f"no probe data to validate: {e}")
+        return rc or 1
+    if pr["t"].size == 0:
+        _err("no probe data to validate (the run wrote no output times)")
+        return rc or 1
+    L = max(b.upper[0] for b in scene.fluid_blocks) - scene.container.lower[0]
+    wall_x = scene.container.lower[0]
+    g = float(np.linalg.norm(scene.gravity))
+    Zmax = (scene.container.upper[0] - wall_x) / L
+    fe = front_errors(pr["t"], pr["front"], L, g, Zmax=Zmax, wall_x=wall_x)
+    he = height_errors(pr["t"], pr["residual_height"], L, g)
+    print(f"\nsurge front against Martin & Moyce (1952), L = {L:g} m, T = t sqrt(2g/L), Z = x/L")
+    print(fe.format())
+    print("\nresidual column height against Martin & Moyce (1952), tau = t sqrt(g/L), H = h/2L")
+    print(he.format())
+    png = out / "validation.png"
+    try:
+        plot_dam_break(pr["t"], pr["front"], pr["residual_height"], L, g, path=png,
+                       wall_x=wall_x, title=f"{scene.name}: dx = {scene.discretisation.dx:g} m",
+                       Zmax=Zmax)
+        print(f"\nplot: {png}")
+    except ImportError as e:
+        _err(str(e))
+    return rc
+
+
+# -- main ---------------------------------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="taichi-fpm", description="Finite Pointset Method "
+                                 "(Lu et al. 2016) for free-surface flow, on Taichi.")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def common(p, arch_default):
+        p.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
+                       help="override a scene key (repeatable), e.g. discretisation.dx=0.005")
+        p.add_argument("--arch", choices=ARCHES, default=arch_default,
+                       help=f"Taichi backend (default {arch_default}; gpu = CUDA, then Vulkan, "
+                            "else CPU)")
+        p.add_argument("--precision", choices=PRECISIONS,
+                       help="floating-point precision (default: the scene's, f64)")
+
+    p = sub.add_parser("check", help="validate a scene, build its particles, report neighbours")
+    p.add_argument("scene", help="scene YAML file")
+    common(p, "cpu")
+    p.set_defaults(func=cmd_check)
+
+    def run_opts(p):
+        common(p, "cpu")
+        p.add_argument("--out", metavar="DIR", help="run folder (default renders/<scene name>)")
+        p.add_argument("--end-time", type=float, metavar="T", help="simulated end time, s")
+        p.add_argument("--no-video", action="store_true", help="do not write animation.mp4")
+        p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+
+    p = sub.add_parser("run", help="run a scene and write its run folder")
+    p.add_argument("scene", help="scene YAML file")
+    run_opts(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("validate", help="run the dam break and compare with Martin & Moyce")
+    p.add_argument("case", help="dam_break_2d (scenes/dam_break_2d.yaml) or a scene file")
+    run_opts(p)
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("scene-docs", help="print the scene-file key reference (markdown)")
+    p.set_defaults(func=lambda a: (sys.stdout.write(scene_docs()), 0)[1])
+    return ap
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if getattr(args, "end_time", None) is not None and not args.end_time > 0:
+        _err("--end-time must be positive")
+        return 2
+    try:
+        return args.func(args)
+    except SceneError as e:
+        _err(str(e))
+        return 2
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return 130
+    except RuntimeError as e:
+        from .neighbours import NeighbourError
+        from .simulation import SimulationError
+        if isinstance(e, (SimulationError, NeighbourError)):
+            _err(f"simulation failed: {e}")
+            return 1
+        if str(e).startswith("Taichi already started"):  # a second, different backend.init
+            _err(str(e))
+            return 2
+        raise
+
+if __name__ == "__main__":
+    sys.exit(main())
