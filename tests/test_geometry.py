@@ -417,7 +417,9 @@ def test_shipped_scenes_build(f):
     assert np.all(g.signed_distance(fl) > 0)
     assert np.all(np.abs(g.signed_distance(w)) < 1e-9)
     assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
-    assert np.all(g.signed_distance(d) < 0)
+    # never inside the fluid; dummies on the contact plane under an obstacle that stands on
+    # the floor lie on the solid's boundary (distance exactly 0), so <= 0, not < 0
+    assert np.all(g.signed_distance(d) <= 0.0)
 
 
 def test_dam_break_particle_count():
