@@ -17,7 +17,7 @@ FLUID, WALL, DUMMY = 0, 1, 2
 STENCIL_QUADRATIC, STENCIL_LINEAR, STENCIL_NONE = 0, 1, 2
 
 # Pressure-equation row types (ppe.py)
-ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN = 0, 1, 2, 3
+ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN, ROW_EXTRAPOLATED = 0, 1, 2, 3, 4
 
 # Weights and derivative modes, as runtime codes
 WEIGHTS = {"gaussian": 0, "spline4": 1, "bump": 2}
@@ -64,6 +64,7 @@ class Fields:
         self.c_grad = ti.Vector.field(dim, float, shape=(capacity, max_neighbours))
         self.c_lap = ti.field(float, shape=(capacity, max_neighbours))
         self.stencil = ti.field(ti.i32, shape=capacity)  # STENCIL_* status
+        self.n_usable = ti.field(ti.i32, shape=capacity)  # points in the fit (itself included)
         nb = 6 if dim == 2 else 10
         self.mls_L = ti.Matrix.field(nb, nb, float, shape=capacity)   # Cholesky factor of S
         self.mls_g0 = ti.Vector.field(nb, float, shape=capacity)      # S^-1 e0

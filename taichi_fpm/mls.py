@@ -74,6 +74,10 @@ class Stencils:
         self.sq = (3, 5) if self.dim == 2 else (4, 6, 8)
         self.counts = ti.field(ti.i32, shape=3)
         self.wall_linear = ti.field(ti.i32, shape=())
+        # points a quadratic fit needs: a bare nb leaves it barely determined and its
+        # coefficients huge (the dam-break tip, docs/solver-notes.md)
+        self.min_quadratic = ti.field(ti.i32, shape=())
+        self.min_quadratic[None] = self.nb
 
     # -- basis --------------------------------------------------------------------------
     @ti.func
@@ -176,11 +180,13 @@ class Stencils:
             self.counts[c] = 0
         for i in range(self.f.n[None]):
             status = STENCIL_NONE
+            self.f.n_usable[i] = 0
             if self.f.active[i] and self.f.state[i].kind != DUMMY:
                 npts = 0
                 for k in range(self.f.nnbr[i]):
                     npts += self.usable(i, self.f.nbr[i, k])
-                quadratic = ti.cast(npts >= self.nb, ti.i32)
+                self.f.n_usable[i] = npts
+                quadratic = ti.cast(npts >= self.min_quadratic[None], ti.i32)
                 if self.f.state[i].kind == WALL and self.wall_linear[None]:
                     quadratic = 0   # wall rows need first derivatives only
                 tries = 0

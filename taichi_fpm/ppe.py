@@ -3,6 +3,9 @@
 Each particle is one row, by its type (``Fields.row``):
   ROW_INTERIOR   interior fluid:      sum_k c_lap[i,k] p_k          = rhs_i   (Eq. 7)
   ROW_NEUMANN    wet wall particle:   sum_k (n . c_grad[i,k]) p_k   = rhs_i   (Eq. 9)
+  ROW_EXTRAPOLATED wet wall particle: p_i - sum_f w_if p_f / sum w  = rhs_i   (Adami et al.
+                 2012: the wall takes the fluid's pressure extrapolated with grad p = rho (f - a);
+                 exact for hydrostatics, and no odd-even mode along the wall)
   ROW_DIRICHLET  free-surface fluid:  p_i                           = rhs_i   (p = 0 in a run)
   ROW_NONE       dummy, dry wall:     p_i                           = 0
 After assembly every row and its right side are divided by the row's diagonal (Jacobi
@@ -11,7 +14,8 @@ is badly conditioned.
 """
 import taichi as ti
 
-from .fields import ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN, Fields
+from .fields import FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN, Fields
+from .mls import weight_terms
 
 
 @ti.data_oriented
@@ -19,6 +23,12 @@ class PressureRows:
     def __init__(self, fields: Fields):
         self.f = fields
         self.weak_diagonal = ti.field(ti.i32, shape=())
+
+    @ti.func
+    def weight(self, i, j):
+        r = self.f.state[j].x - self.f.state[i].x
+        w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / self.f.h0[None])
+        return w
 
     @ti.kernel
     def assemble(self):
@@ -28,9 +38,21 @@ class PressureRows:
             kind = self.f.row[i]
             nrm = self.f.state[i].normal
             big = 0.0
+            ws = 0.0
+            if kind == ROW_EXTRAPOLATED:
+                for k in range(self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    if self.f.state[j].kind == FLUID:
+                        ws += self.weight(i, j)
             for k in range(self.f.nnbr[i]):
                 c = 0.0
-                if kind == ROW_INTERIOR:
+                if kind == ROW_EXTRAPOLATED:
+                    j = self.f.nbr[i, k]
+                    if k == 0:
+                        c = 1.0
+                    elif self.f.state[j].kind == FLUID and ws > 0.0:
+                        c = -self.weight(i, j) / ws
+                elif kind == ROW_INTERIOR:
                     c = self.f.c_lap[i, k]
                 elif kind == ROW_NEUMANN:
                     c = nrm.dot(self.f.c_grad[i, k])
@@ -38,7 +60,7 @@ class PressureRows:
                     c = 1.0
                 self.f.c_row[i, k] = c
                 big = ti.max(big, ti.abs(c))
-            if kind != ROW_INTERIOR and kind != ROW_NEUMANN and kind != ROW_DIRICHLET:
+            if kind == 0:
                 self.f.rhs[i] = 0.0
             d = 1.0
             if self.f.nnbr[i] > 0:

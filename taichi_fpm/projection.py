@@ -9,7 +9,10 @@ Kernels, in the order of one step n -> n+1:
 """
 import taichi as ti
 
-from .fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN, ROW_NONE,
+from .mls import weight_terms
+
+from .fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN,
+                     ROW_NONE,
                      STENCIL_NONE, STENCIL_QUADRATIC, WALL, Fields)
 
 # slots of Fields.diag
@@ -22,6 +25,8 @@ class Projection:
     def __init__(self, fields: Fields):
         self.f = fields
         self.dim = fields.dim
+        self.slip = ti.field(ti.i32, shape=())   # free-slip tangential velocity at walls
+        self.slip[None] = 1
 
     # -- analytic walls ---------------------------------------------------------------------
     @ti.func
@@ -83,24 +88,52 @@ class Projection:
     # -- Eq. 4 -------------------------------------------------------------------------------
     @ti.kernel
     def intermediate_velocity(self, dt: float, nu: float, g: ti.types.vector(3, float)):
+        """u~ = u^n + dt nu Lap u^n + dt f for fluid (Eq. 4).  Wall particles: the normal part
+        n.(u_w + dt (f - a_w)) consistent with Eq. 9 (else div u~ is spuriously non-zero next
+        to a wall at rest), and the tangential part of the fluid next to them (free slip,
+        Eq. 8: du_t/dn = 0) -- a wall particle with zero tangential velocity under fluid that
+        slides over it reads as a strong expansion in every one-sided stencil (the dam-break
+        nose) and sucks the fluid into the floor."""
         f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
+        h0 = self.f.h0[None]
         for i in range(self.f.n[None]):
-            kind = self.f.state[i].kind
             ut = ti.Vector.zero(float, self.dim)
-            if kind == FLUID:
+            if self.f.state[i].kind == FLUID:
                 lap = ti.Vector.zero(float, self.dim)
                 if nu > 0.0 and self.f.stencil[i] == STENCIL_QUADRATIC:
                     for k in range(self.f.nnbr[i]):
                         lap += self.f.c_lap[i, k] * self.f.state[self.f.nbr[i, k]].v
                 ut = self.f.state[i].v + dt * (nu * lap + f)
-            elif kind == WALL:
-                # consistent with Eq. 9: otherwise div u~ is spuriously non-zero at walls
-                ut = self.f.wall_u[None] + dt * (f - self.f.wall_a[None])
             self.f.u_tilde[i] = ut
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == WALL:
+                n = self.f.state[i].normal
+                un = n.dot(self.f.wall_u[None] + dt * (f - self.f.wall_a[None]))
+                avg = ti.Vector.zero(float, self.dim)
+                ws = 0.0
+                for k in range(self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    if self.f.state[j].kind == FLUID:
+                        r = self.f.state[j].x - self.f.state[i].x
+                        w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / h0)
+                        avg += w * self.f.u_tilde[j]
+                        ws += w
+                ut = self.f.wall_u[None] + dt * (f - self.f.wall_a[None])
+                if ws > 0.0 and self.slip[None]:
+                    avg /= ws
+                    ut = avg - avg.dot(n) * n + un * n
+                self.f.u_tilde[i] = ut
+
+    @ti.func
+    def ballistic(self, i, min_support: ti.i32) -> ti.i32:
+        """Too thinly supported for a pressure gradient (a splash or a detached tip): it
+        flies under gravity alone with p = 0."""
+        return self.f.stencil[i] == STENCIL_NONE or self.f.n_usable[i] < min_support
 
     # -- Eq. 7 with Eq. 9 --------------------------------------------------------------------
     @ti.kernel
-    def pressure_rows(self, dt: float, rho: float, g: ti.types.vector(3, float)):
+    def pressure_rows(self, dt: float, rho: float, g: ti.types.vector(3, float),
+                      min_support: ti.i32, extrapolate: ti.i32):
         f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
         for c in ti.static([D_SURFACE, D_FALLBACK, D_BALLISTIC, D_DRY, D_NSUM, D_NINTERIOR]):
             self.f.diag[c] = 0.0
@@ -110,7 +143,7 @@ class Projection:
             rhs = 0.0
             if kind == FLUID:
                 st = self.f.stencil[i]
-                if st == STENCIL_NONE:
+                if self.ballistic(i, min_support):
                     self.f.diag[D_BALLISTIC] += 1.0
                 elif st != STENCIL_QUADRATIC:
                     self.f.diag[D_FALLBACK] += 1.0
@@ -127,7 +160,20 @@ class Projection:
                     self.f.diag[D_NSUM] += self.f.nsum[i]
                     self.f.diag[D_NINTERIOR] += 1.0
             elif kind == WALL:
-                if self.f.active[i] and self.f.stencil[i] != STENCIL_NONE:
+                if self.f.active[i] and extrapolate:
+                    row = ROW_EXTRAPOLATED
+                    acc = f - self.f.wall_a[None]
+                    ws = 0.0
+                    for k in range(self.f.nnbr[i]):
+                        j = self.f.nbr[i, k]
+                        if self.f.state[j].kind == FLUID:
+                            r = self.f.state[i].x - self.f.state[j].x
+                            w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / self.f.h0[None])
+                            rhs += w * rho * acc.dot(r)
+                            ws += w
+                    if ws > 0.0:
+                        rhs /= ws
+                elif self.f.active[i] and self.f.stencil[i] != STENCIL_NONE:
                     row = ROW_NEUMANN
                     rhs = rho * self.f.state[i].normal.dot(f - self.f.wall_a[None])
                 else:
@@ -141,7 +187,8 @@ class Projection:
 
     # -- Eq. 5 -------------------------------------------------------------------------------
     @ti.kernel
-    def project(self, dt: float, rho: float, g: ti.types.vector(3, float), clamp: ti.i32):
+    def project(self, dt: float, rho: float, g: ti.types.vector(3, float), clamp: ti.i32,
+                min_support: ti.i32):
         f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
         self.f.diag[D_UMAX] = 0.0
         self.f.diag[D_NAN] = 0.0
@@ -155,8 +202,8 @@ class Projection:
             kind = self.f.state[i].kind
             if kind == FLUID:
                 v = ti.Vector.zero(float, self.dim)
-                if self.f.stencil[i] == STENCIL_NONE:
-                    v = self.f.state[i].v + dt * f    # ballistic: gravity only, p = 0
+                if self.ballistic(i, min_support):
+                    v = self.f.state[i].v + dt * f    # gravity only, p = 0
                 else:
                     gp = ti.Vector.zero(float, self.dim)
                     for k in range(self.f.nnbr[i]):
@@ -174,7 +221,7 @@ class Projection:
 
     # -- particle shifting (METHOD.md §4) ---------------------------------------------------
     @ti.kernel
-    def shift(self, coefficient: float, alpha: float, limit: float, dx: float):
+    def shift(self, coefficient: float, alpha: float, limit: float, dx: float, guard: float):
         """Particle shifting after Xu et al. (2009): dr_i = C alpha sum_j (rbar_i/r_ij)^2 e_ij
         over fluid and wall neighbours closer than 2 dx (e_ij = unit vector from j to i,
         rbar_i their mean distance, alpha = U_max dt); on the free surface only the tangential
@@ -215,5 +262,30 @@ class Projection:
                 self.f.u_tilde[i] = self.f.state[i].v + du   # u_tilde as scratch
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
-                self.f.state[i].x += self.f.shift[i]
-                self.f.state[i].v = self.f.u_tilde[i]
+                x = self.f.state[i].x + self.f.shift[i]
+                d, n = self.wall_distance(x)
+                if d >= guard:   # never shift a particle through the wall guard
+                    self.f.state[i].x = x
+                    self.f.state[i].v = self.f.u_tilde[i]
+
+    @ti.kernel
+    def smooth_velocity(self, eps: float):
+        """XSPH-type filter u_i += eps sum_j w_ij (u_j - u_i) / sum_j w_ij over fluid
+        neighbours: damps the particle-scale velocity noise that disorders the cloud."""
+        h0 = self.f.h0[None]
+        for i in range(self.f.n[None]):
+            du = ti.Vector.zero(float, self.dim)
+            if self.f.state[i].kind == FLUID and self.f.stencil[i] != STENCIL_NONE:
+                ws = 0.0
+                for k in range(self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    if self.f.state[j].kind == FLUID:
+                        r = self.f.state[j].x - self.f.state[i].x
+                        w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / h0)
+                        du += w * (self.f.state[j].v - self.f.state[i].v)
+                        ws += w
+                du *= eps / ti.max(ws, 1e-30)
+            self.f.u_tilde[i] = du
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                self.f.state[i].v += self.f.u_tilde[i]

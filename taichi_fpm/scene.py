@@ -90,6 +90,15 @@ class Discretisation:
                                 "kernel sum only); 0 = enough to reach depth h0")
     wall_basis: str = key("quadratic", kind="str", choices=("quadratic", "linear"),
                           doc="MLS basis at wall particles (their rows need first derivatives)")
+    quadratic_margin: float = key(2.0, kind="float", minimum=1.0,
+                                  doc="a quadratic fit needs this many times as many points as "
+                                      "basis terms; fewer: linear fit (fluid: free surface)")
+    wall_pressure: str = key("extrapolated", kind="str", choices=("neumann", "extrapolated"),
+                             doc="wall rows: neumann (Eq. 9 with MLS n.grad) or extrapolated "
+                                 "from the fluid with grad p = rho (f - a) (Adami et al. 2012)")
+    wall_slip: bool = key(True, kind="bool",
+                          doc="wall particles carry the tangential velocity of the fluid next "
+                              "to them in div u~ (free slip, Eq. 8); false: the wall's own")
     wall_guard: float = key(0.25, kind="float", positive=True, maximum=1.0,
                             doc="penetration guard: fluid is kept this fraction of dx from walls")
     max_neighbours: int = key(0, kind="int", nonneg=True,
@@ -107,6 +116,9 @@ class FreeSurface:
     sparse: float = key(0.80, kind="float", minimum=0.0, maximum=1.0,
                         doc="surface regardless of asymmetry if n_i < sparse n0 "
                             "(thin sheets, drops)")
+    min_support: int = key(0, kind="int", nonneg=True,
+                           doc="a fluid particle with fewer usable neighbours (itself "
+                               "included) flies ballistically, p = 0")
     min_wet: int = key(6, kind="int", nonneg=True,
                        doc="a wall particle with fewer fluid neighbours is dry")
 
@@ -118,6 +130,8 @@ class Shifting:
                              doc="C in dr = C U_max dt sum_j (rbar/r_ij)^2 e_ij")
     limit: float = key(0.1, kind="float", positive=True,
                        doc="largest shift per step, as a fraction of dx")
+    velocity_filter: float = key(0.1, kind="float", minimum=0.0, maximum=1.0,
+                                 doc="XSPH-type velocity filter eps (0 = off)")
 
 
 @dataclass

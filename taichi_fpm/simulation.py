@@ -88,6 +88,7 @@ class Simulation:
         self.cells.set_grid(lo, hi, self.h0 * (1.0 + 1e-6))  # f32 rounding never below h0
         self.stencils = Stencils(self.f)
         self.stencils.wall_linear[None] = int(d.wall_basis == "linear")
+        self.stencils.min_quadratic[None] = int(math.ceil(d.quadratic_margin * self.stencils.nb))
         self.surface = SurfaceDetector(self.f)
         self.n0 = lattice_kernel_sum(self.dim, d.support_ratio, d.weight)
         fs = s.free_surface
@@ -95,6 +96,7 @@ class Simulation:
         self.rows = PressureRows(self.f)
         self.solver = BiCGSTAB(self.f)
         self.proj = Projection(self.f)
+        self.proj.slip[None] = int(d.wall_slip)
         self.t, self.step_count = 0.0, 0
         self.dt = self.initial_dt()
         self.timings = {k: 0.0 for k in PHASES}
@@ -141,16 +143,20 @@ class Simulation:
         self.stencils.build()
         t3 = clock()
         self.proj.intermediate_velocity(dt, self.nu, self._g3)
-        self.proj.pressure_rows(dt, self.rho, self._g3)
+        self.proj.pressure_rows(dt, self.rho, self._g3, sc.free_surface.min_support,
+                                int(sc.discretisation.wall_pressure == "extrapolated"))
         self.rows.assemble()
         res = self.solver.solve(sc.solver.tolerance, sc.solver.max_iterations,
                                 sc.solver.check_every)
         t4 = clock()
-        self.proj.project(dt, self.rho, self._g3, int(sc.solver.clamp_negative))
+        self.proj.project(dt, self.rho, self._g3, int(sc.solver.clamp_negative),
+                          sc.free_surface.min_support)
         if sc.shifting.enabled:
             umax_now = self.f.diag[D_UMAX]
             self.proj.shift(sc.shifting.coefficient, umax_now * dt, sc.shifting.limit * self.dx,
-                            self.dx)
+                            self.dx, sc.discretisation.wall_guard * self.dx)
+        if sc.shifting.velocity_filter > 0:
+            self.proj.smooth_velocity(sc.shifting.velocity_filter)
         t5 = clock()
         for k, a, b in zip(PHASES, (t0, t1, t2, t3, t4), (t1, t2, t3, t4, t5)):
             self.timings[k] += b - a
