@@ -69,7 +69,8 @@ class Stencils:
         from .backend import current
         if pivot_tol is None:  # relative pivot below which a fit is called singular
             pivot_tol = 1e-6 if current().precision == "f64" else 1e-4
-        self.pivot_tol = pivot_tol
+        self.pivot = ti.field(float, shape=())   # run-time, so the JIT happens once
+        self.pivot[None] = pivot_tol
         # indices of the squared terms in the basis (Eqs. 11, 12)
         self.sq = (3, 5) if self.dim == 2 else (4, 6, 8)
         self.counts = ti.field(ti.i32, shape=3)
@@ -112,7 +113,7 @@ class Stencils:
             s = S[j, j]
             for k in ti.static(range(j)):
                 s -= L[j, k] * L[j, k]
-            if s <= self.pivot_tol * S[j, j] or S[j, j] <= 0.0:
+            if s <= self.pivot[None] * S[j, j] or S[j, j] <= 0.0:
                 ok = 0
                 s = 1.0
             L[j, j] = ti.sqrt(s)

@@ -5,7 +5,10 @@ Kernels, in the order of one step n -> n+1:
   intermediate_velocity  u~ = u^n + dt nu Lap u^n + dt f (Eq. 4); walls u~_w = u_w + dt (f - a_w)
   pressure_rows          row types and right sides of Eq. 7 with Eq. 9 at walls
   project                u^{n+1} = u~ - dt/rho grad p^{n+1} (Eq. 5); ballistic particles
-  shift                  optional particle shifting with a first-order Taylor velocity fix
+  shift                  particle shifting (Xu 2009) with a first-order Taylor velocity fix
+  smooth_velocity        XSPH-type velocity filter
+  collide                optional pair-collision guard
+Why each wall and surface rule is there: docs/solver-notes.md.
 """
 import taichi as ti
 
@@ -17,7 +20,7 @@ from .fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR
 
 # slots of Fields.diag
 D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, \
-    D_DRY, D_NAN, D_NAN_AT, D_ESCAPED, D_SHIFT_MAX = range(12)
+    D_DRY, D_NAN, D_NAN_AT, D_ESCAPED, D_SHIFT_MAX, D_COLLISIONS = range(13)
 
 
 @ti.data_oriented
@@ -75,15 +78,20 @@ class Projection:
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
                 x = self.f.state[i].x + dt * self.f.state[i].v
-                d, n = self.wall_distance(x)
-                if d < guard:
-                    x += (guard - d) * n
-                    v = self.f.state[i].v
-                    vn = (v - self.f.wall_u[None]).dot(n)
-                    if vn < 0.0:
-                        self.f.state[i].v = v - vn * n
+                v = self.f.state[i].v
+                hit = 0
+                for _ in ti.static(range(self.dim)):  # in a corner, one wall after the other
+                    d, n = self.wall_distance(x)
+                    if d < guard:
+                        x += (guard - d) * n
+                        vn = (v - self.f.wall_u[None]).dot(n)
+                        if vn < 0.0:
+                            v -= vn * n
+                        hit = 1
+                if hit:
                     self.f.diag[D_PENETRATION] += 1.0
                 self.f.state[i].x = x
+                self.f.state[i].v = v
 
     # -- Eq. 4 -------------------------------------------------------------------------------
     @ti.kernel
@@ -267,6 +275,37 @@ class Projection:
                 if d >= guard:   # never shift a particle through the wall guard
                     self.f.state[i].x = x
                     self.f.state[i].v = self.f.u_tilde[i]
+
+    @ti.kernel
+    def collide(self, distance: float, restitution: float):
+        """Pair collision guard (after Koshizuka's MPS collision model): fluid pairs closer
+        than `distance` lose (1 + e)/2 of their approaching normal relative velocity and are
+        pushed apart to that distance.  Pile-ups closer than ~dx/2 make every MLS stencil
+        around them ill-conditioned (the corner impacts of the dam break)."""
+        self.f.diag[D_COLLISIONS] = 0.0
+        for i in range(self.f.n[None]):
+            dv = ti.Vector.zero(float, self.dim)
+            dx = ti.Vector.zero(float, self.dim)
+            if self.f.state[i].kind == FLUID:
+                xi, vi = self.f.state[i].x, self.f.state[i].v
+                for k in range(1, self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    if self.f.state[j].kind == FLUID:
+                        r = xi - self.f.state[j].x
+                        d = r.norm()
+                        if d < distance and d > 0.0:
+                            e = r / d
+                            vn = (vi - self.f.state[j].v).dot(e)
+                            if vn < 0.0:
+                                dv -= 0.5 * (1.0 + restitution) * vn * e
+                            dx += 0.5 * (distance - d) * e
+                            self.f.diag[D_COLLISIONS] += 1.0
+            self.f.u_tilde[i] = dv
+            self.f.shift[i] = dx
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                self.f.state[i].v += self.f.u_tilde[i]
+                self.f.state[i].x += self.f.shift[i]
 
     @ti.kernel
     def smooth_velocity(self, eps: float):

@@ -4,9 +4,9 @@
 
 - ``log.txt``          human log: backend, particle counts, dx, h0, n0, first dt, one line per frame;
 - ``steps.jsonl``      ``StepInfo.record()`` of every step (plus ``wall_s``), flushed per line;
-- ``probes.csv``       every 1/fps of simulated time: front, residual_height, max_speed,
+- ``probes.csv``       every 1/probe_fps of simulated time: front, residual_height, max_speed,
                        surface_level (``probes.ProbeWriter``);
-- ``animation.mp4``    one frame per probe row (2D scenes, unless video is off);
+- ``animation.mp4``    one frame every 1/fps (2D scenes, unless video is off);
 - ``still_tT.png``     stills at ``output.stills``;
 - ``final_state.npz``  x, v, p, kind, id (+ surface, t, step) of the last state, always;
 - ``summary.json``     status, steps, wall time, time per phase, counts, backend.
@@ -225,31 +225,37 @@ def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True
         elif want_video or scene.output.stills:
             log("note: frames are drawn for 2D scenes only: no video or stills")
         period = 1.0 / scene.output.fps
+        pperiod = 1.0 / max(scene.output.probe_fps, scene.output.fps)
         stills = sorted(s for s in scene.output.stills if s <= end + 1e-12)
         eps = 1e-9 * max(end, 1.0)
-        next_k = 0            # index of the next output time k * period
+        next_k = 0            # index of the next frame time k * period
+        next_p = 0            # index of the next probe time k * pperiod
         last = None
 
         def output(info):
-            nonlocal next_k, n_frames
+            nonlocal next_k, next_p, n_frames
             t = sim.t
             due_frame = t >= next_k * period - eps
+            due_probe = t >= next_p * pperiod - eps
             due_stills = [s for s in stills if t >= s - eps]
-            if not (due_frame or due_stills):
+            if not (due_frame or due_probe or due_stills):
                 return
             st = sim.state()
             fluid = st["kind"] == FLUID
+            if due_probe:
+                pv = probe_values(scene, st)
+                probes.write(t, pv)
+                next_p = max(next_p + 1, int(math.floor((t + eps) / pperiod)) + 1)
             img = None
-            if frame is not None:
+            if frame is not None and (due_frame or due_stills):
                 vals = (st["p"][fluid] if scene.output.colour_by == "pressure"
                         else np.linalg.norm(st["v"][fluid], axis=1))
                 img = frame.draw(st["x"][fluid], vals, time=t, title=scene.name)
             if due_frame:
-                pv = probe_values(scene, st)
-                probes.write(t, pv)
                 if writer is not None:
                     writer.append(img)
                 n_frames += 1
+                pv = probe_values(scene, st) if not due_probe else pv
                 step_txt = (f"step {info.step:6d}  dt {info.dt:.2e}  umax {info.umax:.3g}  "
                             f"ppe {info.ppe.iterations} it  surface {info.surface}"
                             if info is not None else "initial state")

@@ -99,6 +99,12 @@ class Discretisation:
     wall_slip: bool = key(True, kind="bool",
                           doc="wall particles carry the tangential velocity of the fluid next "
                               "to them in div u~ (free slip, Eq. 8); false: the wall's own")
+    collision: float = key(0.0, kind="float", minimum=0.0, maximum=1.0,
+                           doc="fluid pairs closer than this fraction of dx collide "
+                               "(restitution 0.2) and are pushed apart; 0 = off")
+    pivot_tolerance: float = key(0.0, kind="float", minimum=0.0, maximum=0.5,
+                                 doc="a Cholesky pivot below this fraction of its diagonal "
+                                     "makes the fit fall back (0 = 1e-6 in f64, 1e-4 in f32)")
     wall_guard: float = key(0.25, kind="float", positive=True, maximum=1.0,
                             doc="penetration guard: fluid is kept this fraction of dx from walls")
     max_neighbours: int = key(0, kind="int", nonneg=True,
@@ -113,6 +119,9 @@ class FreeSurface:
     asymmetry: float = key(0.07, kind="float", nonneg=True,
                            doc="and |sum w (r_j - r_i)| / (h0 sum w) above this "
                                "(0 disables the asymmetry test)")
+    strong_asymmetry: float = key(0.0, kind="float", nonneg=True,
+                                  doc="surface whatever n_i if the asymmetry exceeds this, e.g. 0.11 "
+                                      "(films on walls); 0 disables")
     sparse: float = key(0.80, kind="float", minimum=0.0, maximum=1.0,
                         doc="surface regardless of asymmetry if n_i < sparse n0 "
                             "(thin sheets, drops)")
@@ -160,6 +169,8 @@ class Solver:
 class Output:
     fps: float = key(30.0, kind="float", positive=True, unit="1/s",
                      doc="frames per simulated second (video and probes)")
+    probe_fps: float = key(300.0, kind="float", positive=True, unit="1/s",
+                           doc="probe rows per simulated second (at least fps)")
     colour_by: str = key("speed", kind="str", choices=("speed", "pressure"),
                          doc="field that colours particles in frames")
     stills: list = key([], kind="list", item="float", unit="s",

@@ -6,7 +6,7 @@ The step (paper Fig. 1):
   3. free-surface detection (Eqs. 28-29) and wet/dry walls, then MLS stencils on the active set;
   4. intermediate velocity (Eq. 4);
   5. pressure Poisson equation (Eq. 7, Eq. 9 at walls) by BiCGSTAB, warm-started from p^n;
-  6. projection (Eq. 5); optional particle shifting;
+  6. projection (Eq. 5); particle shifting, velocity filter, optional collision guard;
   7. next dt (Eqs. 30-31).
 """
 import math
@@ -22,7 +22,8 @@ from .mls import Stencils
 from .neighbours import CellList, cells_for_box
 from .ppe import PressureRows
 from .projection import (D_BALLISTIC, D_DRY, D_FALLBACK, D_NAN, D_NAN_AT, D_NINTERIOR,
-                         D_NSUM, D_PENETRATION, D_SHIFT_MAX, D_SURFACE, D_UMAX, Projection)
+                         D_NSUM, D_PENETRATION, D_SHIFT_MAX, D_SURFACE, D_UMAX, D_COLLISIONS,
+                         Projection)
 from .scene import Scene
 from .surface import SurfaceDetector, lattice_kernel_sum
 
@@ -45,6 +46,7 @@ class StepInfo:
     penetration: int
     mean_n_ratio: float
     shift_max: float
+    collisions: int = 0
     timings: dict = field(default_factory=dict)
 
     def record(self) -> dict:
@@ -52,7 +54,8 @@ class StepInfo:
                 "ppe_residual": self.ppe.residual, "ppe_converged": self.ppe.converged,
                 "surface": self.surface, "fallback": self.fallback, "ballistic": self.ballistic,
                 "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
-                "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max}
+                "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
+                "collisions": self.collisions}
 
 
 PHASES = ("advect", "neighbours", "stencils", "ppe", "project")
@@ -88,11 +91,14 @@ class Simulation:
         self.cells.set_grid(lo, hi, self.h0 * (1.0 + 1e-6))  # f32 rounding never below h0
         self.stencils = Stencils(self.f)
         self.stencils.wall_linear[None] = int(d.wall_basis == "linear")
+        if d.pivot_tolerance > 0:
+            self.stencils.pivot[None] = d.pivot_tolerance
         self.stencils.min_quadratic[None] = int(math.ceil(d.quadratic_margin * self.stencils.nb))
         self.surface = SurfaceDetector(self.f)
         self.n0 = lattice_kernel_sum(self.dim, d.support_ratio, d.weight)
         fs = s.free_surface
-        self.surface.configure(self.n0, fs.beta, fs.sparse, fs.asymmetry, fs.min_wet)
+        self.surface.configure(self.n0, fs.beta, fs.sparse, fs.asymmetry, fs.min_wet,
+                               fs.strong_asymmetry)
         self.rows = PressureRows(self.f)
         self.solver = BiCGSTAB(self.f)
         self.proj = Projection(self.f)
@@ -157,6 +163,8 @@ class Simulation:
                             self.dx, sc.discretisation.wall_guard * self.dx)
         if sc.shifting.velocity_filter > 0:
             self.proj.smooth_velocity(sc.shifting.velocity_filter)
+        if sc.discretisation.collision > 0:
+            self.proj.collide(sc.discretisation.collision * self.dx, 0.2)
         t5 = clock()
         for k, a, b in zip(PHASES, (t0, t1, t2, t3, t4), (t1, t2, t3, t4, t5)):
             self.timings[k] += b - a
@@ -168,7 +176,8 @@ class Simulation:
                         ballistic=int(diag[D_BALLISTIC]), dry_walls=int(diag[D_DRY]),
                         penetration=int(diag[D_PENETRATION]),
                         mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.n0),
-                        shift_max=float(diag[D_SHIFT_MAX]))
+                        shift_max=float(diag[D_SHIFT_MAX]),
+                        collisions=int(diag[D_COLLISIONS]) // 2)
         if diag[D_NAN] > 0:
             raise SimulationError(
                 f"step {self.step_count}, t = {self.t:.5f} s: {int(diag[D_NAN])} particle(s) "

@@ -5,7 +5,10 @@ itself included).  The paper's test n_i < beta n0 alone flags interior particles
 cloud is disordered (METHOD.md §7), so a particle is free surface when
 
     n_i < sparse n0                                     (clearly thin: sheets, drops), or
-    n_i < beta n0  and  |sum_j w_ij (r_j - r_i)| / (h0 sum_j w_ij) > asymmetry.
+    n_i < beta n0  and  |sum_j w_ij (r_j - r_i)| / (h0 sum_j w_ij) > asymmetry,   or
+    that asymmetry > strong_asymmetry whatever n_i (a film one particle thick on a wall has
+    n_i = 0.97 n0 -- the wall and its dummies fill it -- and asymmetry 0.12; interior
+    particles stay below 0.035 on a lattice, 0.062 at 30 % jitter).
 
 A wall particle that fails the same test, or that has fewer than ``min_wet`` fluid
 neighbours, is dry: it drops out of the PPE and of every stencil (METHOD.md §3).
@@ -44,10 +47,12 @@ class SurfaceDetector:
         self.beta = ti.field(float, shape=())
         self.sparse = ti.field(float, shape=())
         self.asym = ti.field(float, shape=())
+        self.strong = ti.field(float, shape=())
         self.min_wet = ti.field(ti.i32, shape=())
 
-    def configure(self, n0, beta, sparse, asymmetry, min_wet):
+    def configure(self, n0, beta, sparse, asymmetry, min_wet, strong=1e30):
         self.n0[None], self.beta[None], self.sparse[None] = n0, beta, sparse
+        self.strong[None] = strong if strong > 0 else 1e30
         self.asym[None], self.min_wet[None] = asymmetry, min_wet
 
     @ti.func
@@ -85,7 +90,8 @@ class SurfaceDetector:
         a = m.norm() / (h0 * ti.max(s, 1e-30))
         n0 = self.n0[None]
         surf = 0
-        if s < self.sparse[None] * n0 or (s < self.beta[None] * n0 and a > self.asym[None]):
+        if s < self.sparse[None] * n0 or (s < self.beta[None] * n0 and a > self.asym[None]) \
+                or a > self.strong[None]:
             surf = 1
         return s, g, surf, nfluid
 

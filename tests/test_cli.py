@@ -91,8 +91,10 @@ def test_run_writes_the_run_folder(tank_run):
 
     pr = read_probes(out / "probes.csv")
     assert set(pr) == {"t", "front", "residual_height", "max_speed", "surface_level"}
-    assert pr["t"][0] == 0.0 and len(pr["t"]) == 2          # t = 0 and t ~ 1/30
-    assert abs(pr["t"][1] - 1 / 30) < 2e-3
+    # probes every 1/300 s (output.probe_fps), at the first step past each (dt = 1 ms)
+    k = np.arange(16) / 300.0
+    assert len(pr["t"]) == 16
+    assert np.all(pr["t"] >= k - 1e-9) and np.all(pr["t"] < k + 1e-3 + 1e-9)
     assert np.allclose(pr["front"], 0.39, atol=0.01)        # the last fluid column, x = 0.39
     assert np.allclose(pr["surface_level"][1:], 0.19, atol=0.015)
 

@@ -1,0 +1,51 @@
+"""Speed of the 2D dam break at the paper's resolution: wall time per step, per simulated
+second, particle-steps per second, and the share of each phase.
+
+    python benchmarks/bench_dam_break.py [--steps 200] [--set key=value ...] [--arch cpu]
+
+The first steps (JIT) are excluded.  Output is not part of a run's time (no frames here).
+"""
+import argparse
+import os
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--arch", default="cpu")
+    ap.add_argument("--set", action="append", default=[])
+    a = ap.parse_args()
+    from taichi_fpm import backend
+    b = backend.init(a.arch, "f64", announce=None)
+    from taichi_fpm.scene import load_scene
+    from taichi_fpm.simulation import Simulation
+    sc = load_scene(os.path.join(ROOT, "scenes", "dam_break_2d.yaml"), a.set)
+    sim = Simulation(sc, log=lambda *m: None)
+    for _ in range(a.warmup):
+        sim.step()
+    for k in sim.timings:
+        sim.timings[k] = 0.0
+    t0, sim_t0, iters = time.perf_counter(), sim.t, 0
+    for _ in range(a.steps):
+        iters += sim.step().ppe.iterations
+    wall = time.perf_counter() - t0
+    n = sim.f.n[None]
+    c = sim.counts()
+    print(f"{b.describe()}, {os.cpu_count()} cores; {c['fluid']} fluid / {n} particles")
+    print(f"steps {a.warmup}..{a.warmup + a.steps} (t = {sim_t0:.3f}..{sim.t:.3f} s)")
+    print(f"  wall time per step         {1e3 * wall / a.steps:8.1f} ms")
+    print(f"  wall s per simulated s     {wall / (sim.t - sim_t0):8.1f}")
+    print(f"  particle-steps per second  {n * a.steps / wall:8.3g}")
+    print(f"  PPE iterations per step    {iters / a.steps:8.1f}")
+    total = sum(sim.timings.values())
+    for k, v in sim.timings.items():
+        print(f"  {k:12s} {1e3 * v / a.steps:8.1f} ms/step  {100 * v / total:5.1f} %")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
