@@ -7,7 +7,8 @@ itself is plain BiCGSTAB and the residual is that of the scaled system.
 
 One iteration is five kernels (two operator applications, three vector updates, the dot
 products fused into them); the scalars (rho, alpha, omega, the dots) live in a field, and the
-host reads the residual only every ``check_every`` iterations.
+host reads the residual only every ``check_every`` iterations.  Dot products are summed per
+block of rows and then in block order, so a solve gives the same bits on every run.
 """
 import math
 from dataclasses import dataclass
@@ -56,30 +57,58 @@ class BiCGSTAB:
         for i in range(self.f.n[None]):
             dst[i] = self.apply(src, i)
 
+    # Reductions: each block of B rows sums serially into partials[b, c], then the partials
+    # are added in block order: the same sum on every run and thread count (an atomic
+    # top-level sum is not, and made whole runs irreproducible).
+    @ti.func
+    def rows(self, b):
+        B = ti.static(self.f.block)
+        return b * B, ti.min((b + 1) * B, self.f.n[None])
+
+    @ti.func
+    def blocks(self):
+        return (self.f.n[None] + self.f.block - 1) // self.f.block
+
+    @ti.func
+    def total(self, c: ti.template(), slot: ti.template()):
+        ti.loop_config(serialize=True)
+        s = 0.0
+        for b in range(self.blocks()):
+            s += self.f.partials[b, c]
+        self.sc[slot] = s
+
     @ti.kernel
     def _start(self):
         """r = b - A x, r0 = p = r, rho = r0.r, bb = b.b."""
-        self.sc[RHO] = 0.0
-        self.sc[RR] = 0.0
-        self.sc[BB] = 0.0
         self.sc[BREAK] = 0.0
-        for i in range(self.f.n[None]):
-            ri = self.b[i] - self.apply(self.x, i)
-            self.r[i] = ri
-            self.r0[i] = ri
-            self.p[i] = ri
-            self.sc[RHO] += ri * ri
-            self.sc[RR] += ri * ri
-            self.sc[BB] += self.b[i] * self.b[i]
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            rr, bb = 0.0, 0.0
+            for i in range(lo, hi):
+                ri = self.b[i] - self.apply(self.x, i)
+                self.r[i] = ri
+                self.r0[i] = ri
+                self.p[i] = ri
+                rr += ri * ri
+                bb += self.b[i] * self.b[i]
+            self.f.partials[b, 0] = rr
+            self.f.partials[b, 1] = bb
+        self.total(0, RHO)
+        self.total(0, RR)
+        self.total(1, BB)
 
     @ti.kernel
     def _k1(self):
         """v = A p, r0.v"""
-        self.sc[R0V] = 0.0
-        for i in range(self.f.n[None]):
-            vi = self.apply(self.p, i)
-            self.v[i] = vi
-            self.sc[R0V] += self.r0[i] * vi
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            s = 0.0
+            for i in range(lo, hi):
+                vi = self.apply(self.p, i)
+                self.v[i] = vi
+                s += self.r0[i] * vi
+            self.f.partials[b, 0] = s
+        self.total(0, R0V)
 
     @ti.kernel
     def _k2(self):
@@ -96,13 +125,18 @@ class BiCGSTAB:
     @ti.kernel
     def _k3(self):
         """t = A s, t.s, t.t"""
-        self.sc[TS] = 0.0
-        self.sc[TT] = 0.0
-        for i in range(self.f.n[None]):
-            ti_ = self.apply(self.s, i)
-            self.t[i] = ti_
-            self.sc[TS] += ti_ * self.s[i]
-            self.sc[TT] += ti_ * ti_
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            ts, tt = 0.0, 0.0
+            for i in range(lo, hi):
+                ti_ = self.apply(self.s, i)
+                self.t[i] = ti_
+                ts += ti_ * self.s[i]
+                tt += ti_ * ti_
+            self.f.partials[b, 0] = ts
+            self.f.partials[b, 1] = tt
+        self.total(0, TS)
+        self.total(1, TT)
 
     @ti.kernel
     def _k4(self):
@@ -114,14 +148,19 @@ class BiCGSTAB:
             self.sc[BREAK] = 1.0
         self.sc[OMEGA] = omega
         alpha = self.sc[ALPHA]
-        self.sc[RHO_NEW] = 0.0
-        self.sc[RR] = 0.0
-        for i in range(self.f.n[None]):
-            self.x[i] += alpha * self.p[i] + omega * self.s[i]
-            ri = self.s[i] - omega * self.t[i]
-            self.r[i] = ri
-            self.sc[RHO_NEW] += self.r0[i] * ri
-            self.sc[RR] += ri * ri
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            rn, rr = 0.0, 0.0
+            for i in range(lo, hi):
+                self.x[i] += alpha * self.p[i] + omega * self.s[i]
+                ri = self.s[i] - omega * self.t[i]
+                self.r[i] = ri
+                rn += self.r0[i] * ri
+                rr += ri * ri
+            self.f.partials[b, 0] = rn
+            self.f.partials[b, 1] = rr
+        self.total(0, RHO_NEW)
+        self.total(1, RR)
 
     @ti.kernel
     def _k5(self):

@@ -79,6 +79,10 @@ class Fields:
         self.kr = {name: ti.field(float, shape=capacity)
                    for name in ("r", "r0", "p", "v", "s", "t")}
         self.scalars = ti.field(ti.f64 if _f64_ok() else float, shape=16)
+        # per-block partial sums: reductions in a fixed order, so runs are reproducible
+        self.block = 64
+        self.partials = ti.field(ti.f64 if _f64_ok() else float,
+                                 shape=(capacity // self.block + 1, 4))
 
         # Time step (projection.py, surface.py)
         self.u_tilde = ti.Vector.field(dim, float, shape=capacity)  # intermediate velocity

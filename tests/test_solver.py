@@ -67,3 +67,18 @@ def test_divergence_stops_with_a_message():
     with pytest.raises(SimulationError, match=r"step \d+, t = "):
         for _ in range(50):
             sim.step()
+
+
+def test_two_runs_are_bitwise_identical():
+    """Neighbour order is sorted and BiCGSTAB sums in block order: no run-to-run noise."""
+    def run():
+        sc = load_scene("scenes/dam_break_2d.yaml", ["discretisation.dx=0.0146"])
+        sim = Simulation(sc, log=lambda *a: None)
+        for _ in range(30):
+            sim.step()
+        s = sim.state()
+        o = np.argsort(s["id"])
+        return s["x"][o], s["v"][o], s["p"][o]
+    a, b = run(), run()
+    for u, v in zip(a, b):
+        assert np.array_equal(u, v)
