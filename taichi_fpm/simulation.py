@@ -81,12 +81,13 @@ class Simulation:
         load_state(self.f, P.x, P.kind, P.normal, anchor=P.anchor)
         self._set_geometry()
         self.f.set_parameters(self.h0, d.weight, d.derivatives)
-        # grid: the container with its dummy layers, plus headroom above an open top
+        # grid: the container with its dummy layers, plus headroom above an open top for
+        # spray (a droplet leaving a run-up jet at 4 m/s rises 0.8 m); beyond it is an error
         depth = (dummy_layer_count(scene) + 2) * self.dx
         lo = self.geometry.lo - depth
         hi = self.geometry.hi + depth
         if s.container.open_top:
-            hi[-1] += (self.geometry.hi - self.geometry.lo)[-1]
+            hi[-1] += 3.0 * (self.geometry.hi - self.geometry.lo)[-1]
         self.cells = CellList(self.f, cells_for_box(lo, hi, self.h0))
         self.cells.set_grid(lo, hi, self.h0 * (1.0 + 1e-6))  # f32 rounding never below h0
         self.stencils = Stencils(self.f)
