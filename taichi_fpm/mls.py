@@ -58,6 +58,14 @@ def weight_terms(kind: ti.i32, q):
     return w, wq, w2
 
 
+@ti.func
+def pair_weight(f: ti.template(), i, j):
+    """w(|x_j - x_i| / h0) for particles i, j of the fields f."""
+    r = f.state[j].x - f.state[i].x
+    w, wq, w2 = weight_terms(f.weight[None], r.norm() / f.h0[None])
+    return w
+
+
 @ti.data_oriented
 class Stencils:
     """Builds c_grad / c_lap for every active particle of a :class:`Fields`."""

@@ -15,7 +15,7 @@ is badly conditioned.
 import taichi as ti
 
 from .fields import FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN, Fields
-from .mls import weight_terms
+from .mls import pair_weight
 
 
 @ti.data_oriented
@@ -23,12 +23,6 @@ class PressureRows:
     def __init__(self, fields: Fields):
         self.f = fields
         self.weak_diagonal = ti.field(ti.i32, shape=())
-
-    @ti.func
-    def weight(self, i, j):
-        r = self.f.state[j].x - self.f.state[i].x
-        w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / self.f.h0[None])
-        return w
 
     @ti.kernel
     def assemble(self):
@@ -43,7 +37,7 @@ class PressureRows:
                 for k in range(self.f.nnbr[i]):
                     j = self.f.nbr[i, k]
                     if self.f.state[j].kind == FLUID:
-                        ws += self.weight(i, j)
+                        ws += pair_weight(self.f, i, j)
             for k in range(self.f.nnbr[i]):
                 c = 0.0
                 if kind == ROW_EXTRAPOLATED:
@@ -51,7 +45,7 @@ class PressureRows:
                     if k == 0:
                         c = 1.0
                     elif self.f.state[j].kind == FLUID and ws > 0.0:
-                        c = -self.weight(i, j) / ws
+                        c = -pair_weight(self.f, i, j) / ws
                 elif kind == ROW_INTERIOR:
                     c = self.f.c_lap[i, k]
                 elif kind == ROW_NEUMANN:

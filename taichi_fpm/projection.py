@@ -12,7 +12,7 @@ Why each wall and surface rule is there: docs/solver-notes.md.
 """
 import taichi as ti
 
-from .mls import weight_terms
+from .mls import pair_weight
 
 from .fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN,
                      ROW_NONE,
@@ -103,7 +103,6 @@ class Projection:
         slides over it reads as a strong expansion in every one-sided stencil (the dam-break
         nose) and sucks the fluid into the floor."""
         f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
-        h0 = self.f.h0[None]
         for i in range(self.f.n[None]):
             ut = ti.Vector.zero(float, self.dim)
             if self.f.state[i].kind == FLUID:
@@ -122,8 +121,7 @@ class Projection:
                 for k in range(self.f.nnbr[i]):
                     j = self.f.nbr[i, k]
                     if self.f.state[j].kind == FLUID:
-                        r = self.f.state[j].x - self.f.state[i].x
-                        w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / h0)
+                        w = pair_weight(self.f, i, j)
                         avg += w * self.f.u_tilde[j]
                         ws += w
                 ut = self.f.wall_u[None] + dt * (f - self.f.wall_a[None])
@@ -175,9 +173,8 @@ class Projection:
                     for k in range(self.f.nnbr[i]):
                         j = self.f.nbr[i, k]
                         if self.f.state[j].kind == FLUID:
-                            r = self.f.state[i].x - self.f.state[j].x
-                            w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / self.f.h0[None])
-                            rhs += w * rho * acc.dot(r)
+                            w = pair_weight(self.f, i, j)
+                            rhs += w * rho * acc.dot(self.f.state[i].x - self.f.state[j].x)
                             ws += w
                     if ws > 0.0:
                         rhs /= ws
@@ -311,7 +308,6 @@ class Projection:
     def smooth_velocity(self, eps: float):
         """XSPH-type filter u_i += eps sum_j w_ij (u_j - u_i) / sum_j w_ij over fluid
         neighbours: damps the particle-scale velocity noise that disorders the cloud."""
-        h0 = self.f.h0[None]
         for i in range(self.f.n[None]):
             du = ti.Vector.zero(float, self.dim)
             if self.f.state[i].kind == FLUID and self.f.stencil[i] != STENCIL_NONE:
@@ -319,8 +315,7 @@ class Projection:
                 for k in range(self.f.nnbr[i]):
                     j = self.f.nbr[i, k]
                     if self.f.state[j].kind == FLUID:
-                        r = self.f.state[j].x - self.f.state[i].x
-                        w, wq, w2 = weight_terms(self.f.weight[None], r.norm() / h0)
+                        w = pair_weight(self.f, i, j)
                         du += w * (self.f.state[j].v - self.f.state[i].v)
                         ws += w
                 du *= eps / ti.max(ws, 1e-30)
