@@ -70,6 +70,21 @@ class Projection:
         return d, n
 
     # -- Eq. 3 and the penetration guard -----------------------------------------------------
+    @ti.func
+    def guarded(self, x, v, guard):
+        """Put x back to `guard` from every wall it came closer to (in a corner, one wall
+        after the other) and drop v's component into those walls."""
+        hit = 0
+        for _ in ti.static(range(self.dim)):
+            d, n = self.wall_distance(x)
+            if d < guard:
+                x += (guard - d) * n
+                vn = (v - self.f.wall_u[None]).dot(n)
+                if vn < 0.0:
+                    v -= vn * n
+                hit = 1
+        return x, v, hit
+
     @ti.kernel
     def advect(self, dt: float, guard: float):
         """Move fluid (Eq. 3); a particle closer than `guard` to a wall is put back to that
@@ -77,17 +92,8 @@ class Projection:
         self.f.diag[D_PENETRATION] = 0.0
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
-                x = self.f.state[i].x + dt * self.f.state[i].v
-                v = self.f.state[i].v
-                hit = 0
-                for _ in ti.static(range(self.dim)):  # in a corner, one wall after the other
-                    d, n = self.wall_distance(x)
-                    if d < guard:
-                        x += (guard - d) * n
-                        vn = (v - self.f.wall_u[None]).dot(n)
-                        if vn < 0.0:
-                            v -= vn * n
-                        hit = 1
+                x, v, hit = self.guarded(self.f.state[i].x + dt * self.f.state[i].v,
+                                         self.f.state[i].v, guard)
                 if hit:
                     self.f.diag[D_PENETRATION] += 1.0
                 self.f.state[i].x = x
@@ -274,7 +280,7 @@ class Projection:
                     self.f.state[i].v = self.f.u_tilde[i]
 
     @ti.kernel
-    def collide(self, distance: float, restitution: float):
+    def collide(self, distance: float, restitution: float, guard: float):
         """Pair collision guard (after Koshizuka's MPS collision model): fluid pairs closer
         than `distance` lose (1 + e)/2 of their approaching normal relative velocity and are
         pushed apart to that distance.  Pile-ups closer than ~dx/2 make every MLS stencil
@@ -290,8 +296,12 @@ class Projection:
                     if self.f.state[j].kind == FLUID:
                         r = xi - self.f.state[j].x
                         d = r.norm()
-                        if d < distance and d > 0.0:
-                            e = r / d
+                        if d < distance:
+                            e = ti.Vector.zero(float, self.dim)
+                            if d > 1e-9 * distance:
+                                e = r / d
+                            else:   # coincident (clamped into one corner point): split by id
+                                e[0] = ti.math.sign(ti.cast(self.f.state[i].id - self.f.state[j].id, float))
                             vn = (vi - self.f.state[j].v).dot(e)
                             if vn < 0.0:
                                 dv -= 0.5 * (1.0 + restitution) * vn * e
@@ -301,8 +311,10 @@ class Projection:
             self.f.shift[i] = dx
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
-                self.f.state[i].v += self.f.u_tilde[i]
-                self.f.state[i].x += self.f.shift[i]
+                x, v, hit = self.guarded(self.f.state[i].x + self.f.shift[i],
+                                         self.f.state[i].v + self.f.u_tilde[i], guard)
+                self.f.state[i].x = x
+                self.f.state[i].v = v
 
     @ti.kernel
     def smooth_velocity(self, eps: float):

@@ -99,7 +99,7 @@ class Discretisation:
     wall_slip: bool = key(True, kind="bool",
                           doc="wall particles carry the tangential velocity of the fluid next "
                               "to them in div u~ (free slip, Eq. 8); false: the wall's own")
-    collision: float = key(0.0, kind="float", minimum=0.0, maximum=1.0,
+    collision: float = key(0.5, kind="float", minimum=0.0, maximum=1.0,
                            doc="fluid pairs closer than this fraction of dx collide "
                                "(restitution 0.2) and are pushed apart; 0 = off")
     pivot_tolerance: float = key(0.0, kind="float", minimum=0.0, maximum=0.5,
