@@ -167,8 +167,7 @@ class CellList:
         if reorder:
             self._scatter()
             self._sort_cells(nc)
-            self._reorder()
-            self._count(nc)
+            self._reorder()     # counts and cell starts are unchanged by the reorder
         self._lists(radius)
         escaped, overflow = self.escaped[None], self.f.overflow[None]
         if escaped:
@@ -184,6 +183,8 @@ class CellList:
                 f"discretisation.max_neighbours (particles are clustering)")
 
     def order_is_sorted(self) -> bool:
+        """Are the particles in cell order? (recomputes the cell ids; for tests)"""
+        self._count(self.ncells)
         return bool(np.all(np.diff(self.cell_id.to_numpy()[:self.f.n[None]]) >= 0))
 
 
