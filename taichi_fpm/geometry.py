@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import Box, Scene
+from .scene import Scene
 
 FLUID, WALL, DUMMY = 0, 1, 2
 KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy"}

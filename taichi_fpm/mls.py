@@ -20,8 +20,6 @@ matrix has a tiny Cholesky pivot (relative to its diagonal) or fewer points than
 fitted with the linear basis (first derivatives only, no Laplacian: STENCIL_LINEAR); fewer than
 dim + 1 usable points, or a failed linear fit, gives STENCIL_NONE (no derivatives at all).
 """
-import math
-
 import taichi as ti
 
 from .fields import (DUMMY, WALL, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, Fields)

@@ -14,7 +14,7 @@ is badly conditioned.
 """
 import taichi as ti
 
-from .fields import FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN, Fields
+from .fields import FLUID, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN, Fields
 from .mls import pair_weight
 
 

@@ -230,7 +230,6 @@ def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True
         eps = 1e-9 * max(end, 1.0)
         next_k = 0            # index of the next frame time k * period
         next_p = 0            # index of the next probe time k * pperiod
-        last = None
 
         def output(info):
             nonlocal next_k, next_p, n_frames
@@ -288,7 +287,6 @@ def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True
             rec["wall_s"] = time.perf_counter() - step_wall
             steps_f.write(json.dumps(rec) + "\n")
             steps_f.flush()
-            last = info
             output(info)
             prog.update(sim.t, sim.step_count)
         else:

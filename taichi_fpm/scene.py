@@ -482,7 +482,7 @@ def _doc_rows(cls, prefix, rows):
         if meta.get("choices"):
             kind += ": " + " \\| ".join(str(c) for c in meta["choices"])
         if kind == "list" and is_dataclass(meta["item"]):
-            kind = f"list of boxes"
+            kind = "list of boxes"
         rows.append((name, kind, meta.get("unit", ""), default, meta["doc"]))
         if kind == "list of boxes":
             _doc_rows(meta["item"], name + "[]", rows)
