@@ -14,6 +14,23 @@ from .scene import SceneError, load_scene, scene_docs
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+DOCS_MARKER = "<!-- generated: scene keys -->"
+
+
+def _scene_docs(args) -> int:
+    if not args.write:
+        sys.stdout.write(scene_docs())
+        return 0
+    path = Path(args.write)
+    text = path.read_text(encoding="utf-8")
+    if DOCS_MARKER + "\n" not in text:
+        _err(f"{path}: no line '{DOCS_MARKER}' to put the table after")
+        return 2
+    path.write_text(text.split(DOCS_MARKER + "\n", 1)[0] + DOCS_MARKER + "\n" + scene_docs(),
+                    encoding="utf-8")
+    return 0
+
+
 def _overrides(args) -> list[str]:
     ov = list(args.set or [])
     if getattr(args, "precision", None):
@@ -176,7 +193,9 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("scene-docs", help="print the scene-file key reference (markdown)")
-    p.set_defaults(func=lambda a: (sys.stdout.write(scene_docs()), 0)[1])
+    p.add_argument("--write", metavar="FILE", help="replace the table after the line "
+                   f"'{DOCS_MARKER}' in FILE (docs/scenes.md) instead of printing it")
+    p.set_defaults(func=_scene_docs)
     return ap
 
 

@@ -178,6 +178,12 @@ class Output:
     video: bool = key(True, kind="bool", doc="write an MP4 of the run")
     resolution: tuple = key((1280, 720), kind="vector", item="int", unit="px",
                             doc="frame size (width, height)")
+    fields: list = key([], kind="list", item="str", choices=("vtk", "npz"),
+                       doc="per-frame particle data written every 1/fps: vtk (a .vtu per frame "
+                           "and a .pvd index for ParaView), npz (compressed numpy)")
+    checkpoint_interval: float = key(0.1, kind="float", nonneg=True, unit="s",
+                                     doc="simulated time between checkpoints (the full state, "
+                                         "for --resume); 0: only at the end and on Ctrl-C")
 
 
 @dataclass
@@ -272,6 +278,12 @@ def _value(v, src, path, meta, dim):
         item = meta["item"]
         if is_dataclass(item):
             v = [_section(item, x, src, f"{path}[{i}]", dim) for i, x in enumerate(v)]
+        elif item == "str":
+            v = [_value(x, src, f"{path}[{i}]", dict(kind="str", choices=meta["choices"]), dim)
+                 for i, x in enumerate(v)]
+            if len(set(v)) != len(v):
+                _expect(src, path, f"lists {v} with repeats")
+            return v
         else:
             v = [_number(x, src, f"{path}[{i}]", item, meta) for i, x in enumerate(v)]
     elif kind == "section":
