@@ -305,6 +305,89 @@ def _blit(dst: np.ndarray, patch: np.ndarray, x: int, y: int) -> None:
     dst[y0:y1, x0:x1] = patch[y0 - y:y1 - y, x0 - x:x1 - x]
 
 
+def color_index(values, vmin: float, vmax: float) -> np.ndarray:
+    """Scalar values -> indices into a 257-entry palette (0..255: colour map, 256: NaN).
+
+    vmin maps to 0, vmax to 255 (rounded; values outside are clipped to the
+    ends).  Shared by :class:`Frame2D` and :class:`taichi_fpm.render3d.Frame3D`.
+    """
+    v = np.asarray(values, dtype=np.float64).reshape(-1)  # not modified
+    span = vmax - vmin
+    inv = 255.0 / span if span != 0.0 else 0.0
+    t = (v - vmin) * inv
+    nan = np.isnan(t)
+    has_nan = bool(nan.any())
+    if has_nan:
+        t[nan] = 0.0
+    np.clip(t, 0.0, 255.0, out=t)
+    t += 0.5
+    idx = t.astype(np.intp)
+    np.minimum(idx, 255, out=idx)
+    if has_nan:
+        idx[nan] = 256
+    return idx
+
+
+def _fit_ticks(lo: float, hi: float, length_px: float, label_px, target: int, fs: float) -> np.ndarray:
+    """Most 'nice' ticks (<= target) in [lo, hi] whose spacing along an axis of
+    ``length_px`` pixels leaves room for the labels (``label_px(ticks)`` px each,
+    plus 0.8 font sizes)."""
+    best = nice_ticks(lo, hi, 2)
+    for n in range(target, 1, -1):
+        t = nice_ticks(lo, hi, n)
+        if len(t) < 2:
+            return t
+        step_px = (t[1] - t[0]) / (hi - lo) * length_px
+        if step_px >= label_px(t) + 0.8 * fs:
+            return t
+        best = t
+    return best
+
+
+def _colorbar_label(field_label: str, unit: str) -> str:
+    return f"{field_label} [{unit}]" if unit else field_label
+
+
+def _draw_colorbar(arr: np.ndarray, rect, lut: np.ndarray, vmin: float, vmax: float, ticks, labels,
+                   label: str, font_tick, font_label, fg, bg, axis, tick_len: int, gap: int) -> None:
+    """Draw a vertical colour bar (top = vmax) with a 1-px frame, ticks and tick
+    labels on its right and the rotated ``label`` right of those, into the
+    (H, W, 3) uint8 image ``arr``.  ``rect`` = (x, y, width, height) of the bar."""
+    H, W = arr.shape[:2]
+    bx, by, bw, bh = rect
+    span = (vmax - vmin) or 1.0
+    # row k (top = vmax) shows the colour of the value at the pixel centre
+    t = 1.0 - (np.arange(bh) + 0.5) / bh
+    idx = np.clip(np.rint(t * 255), 0, 255).astype(np.intp)
+    arr[by:by + bh, bx:bx + bw] = lut[idx][:, None, :]
+    ax = np.array(axis, dtype=np.uint8)
+    arr[by - 1, bx - 1:bx + bw + 1] = ax
+    arr[min(by + bh, H - 1), bx - 1:bx + bw + 1] = ax
+    arr[by - 1:by + bh + 1, bx - 1] = ax
+    arr[by - 1:by + bh + 1, min(bx + bw, W - 1)] = ax
+    lab_w = 0
+    for v, s in zip(ticks, labels):
+        r = int(round(by + (1.0 - (v - vmin) / span) * bh))
+        r = min(max(r, by), by + bh - 1)
+        arr[r, bx + bw + 1:bx + bw + 1 + tick_len] = ax
+        p = _text_rgb(s, font_tick, fg, bg)
+        lab_w = max(lab_w, p.shape[1])
+        _blit(arr, p, int(bx + bw + 1 + tick_len + gap), int(r - p.shape[0] // 2))
+    p = _text_rgb(label, font_label, fg, bg, rotate=True)
+    _blit(arr, p, int(bx + bw + 1 + tick_len + gap + lab_w + gap), int(by + (bh - p.shape[0]) // 2))
+
+
+def _cached_text(cache: Dict, key, text: str, font, fg, bg) -> np.ndarray:
+    """Packed (uint32) patch of one line of text, memoised in ``cache`` (cleared above 256 entries)."""
+    p = cache.get(key)
+    if p is None:
+        p = _pack(_text_rgb(text, font, fg, bg))
+        if len(cache) > 256:
+            cache.clear()
+        cache[key] = p
+    return p
+
+
 # --------------------------------------------------------------------------
 # frame renderer
 # --------------------------------------------------------------------------
@@ -414,16 +497,7 @@ class Frame2D:
         """Most ticks (<= target) whose spacing in pixels leaves room for the labels.
 
         label_px(ticks) -> space one label needs along the axis (px)."""
-        best = nice_ticks(lo, hi, 2)
-        for n in range(target, 1, -1):
-            t = nice_ticks(lo, hi, n)
-            if len(t) < 2:
-                return t
-            step_px = (t[1] - t[0]) / (hi - lo) * length_px
-            if step_px >= label_px(t) + 0.8 * self._fs:
-                return t
-            best = t
-        return best
+        return _fit_ticks(lo, hi, length_px, label_px, target, self._fs)
 
     def _layout(self) -> None:
         W, H, fs = self.width, self.height, self._fs
@@ -541,28 +615,9 @@ class Frame2D:
             put(p, x0 - 1 - tl - gap - ytw - gap - p.shape[1], y0 + (ph - p.shape[0]) // 2)
 
         if self._show_colorbar:
-            bx, by, bw, bh = self.colorbar_rect
-            span = (self.vmax - self.vmin) or 1.0
-            # row k (top = vmax) shows the colour of the value at the pixel centre
-            t = 1.0 - (np.arange(bh) + 0.5) / bh
-            idx = np.clip(np.rint(t * 255), 0, 255).astype(np.intp)
-            arr[by:by + bh, bx:bx + bw] = self.lut[idx][:, None, :]
-            ax = np.array(self._axis, dtype=np.uint8)
-            arr[by - 1, bx - 1:bx + bw + 1] = ax
-            arr[min(by + bh, H - 1), bx - 1:bx + bw + 1] = ax
-            arr[by - 1:by + bh + 1, bx - 1] = ax
-            arr[by - 1:by + bh + 1, min(bx + bw, W - 1)] = ax
-            lab_w = 0
-            for v, s in zip(self._cb_ticks, self._cb_labels):
-                r = int(round(by + (1.0 - (v - self.vmin) / span) * bh))
-                r = min(max(r, by), by + bh - 1)
-                arr[r, bx + bw + 1:bx + bw + 1 + tl] = ax
-                p = _text_rgb(s, self._font_tick, self._fg, self._bg)
-                lab_w = max(lab_w, p.shape[1])
-                put(p, bx + bw + 1 + tl + gap, r - p.shape[0] // 2)
-            label = f"{self.field_label} [{self.unit}]" if self.unit else self.field_label
-            p = _text_rgb(label, self._font_label, self._fg, self._bg, rotate=True)
-            put(p, bx + bw + 1 + tl + gap + lab_w + gap, by + (bh - p.shape[0]) // 2)
+            _draw_colorbar(arr, self.colorbar_rect, self.lut, self.vmin, self.vmax,
+                           self._cb_ticks, self._cb_labels, _colorbar_label(self.field_label, self.unit),
+                           self._font_tick, self._font_label, self._fg, self._bg, self._axis, tl, gap)
 
         self._static = _pack(arr)
         self._frame = np.empty_like(self._static)
@@ -615,31 +670,11 @@ class Frame2D:
 
     # -------------------------------------------------------------- drawing
     def _color_index(self, v: np.ndarray) -> np.ndarray:
-        span = self.vmax - self.vmin
-        inv = 255.0 / span if span != 0.0 else 0.0
-        t = (v - self.vmin) * inv
-        nan = np.isnan(t)
-        has_nan = bool(nan.any())
-        if has_nan:
-            t[nan] = 0.0
-        np.clip(t, 0.0, 255.0, out=t)
-        t += 0.5
-        idx = t.astype(np.intp)
-        np.minimum(idx, 255, out=idx)
-        if has_nan:
-            idx[nan] = 256
-        return idx
+        return color_index(v, self.vmin, self.vmax)
 
     def _text_patch(self, text: str, kind: str) -> np.ndarray:
-        key = (kind, text)
-        p = self._text_cache.get(key)
-        if p is None:
-            font = self._font_title if kind == "title" else self._font_label
-            p = _pack(_text_rgb(text, font, self._fg, self._bg))
-            if len(self._text_cache) > 256:
-                self._text_cache.clear()
-            self._text_cache[key] = p
-        return p
+        font = self._font_title if kind == "title" else self._font_label
+        return _cached_text(self._text_cache, (kind, text), text, font, self._fg, self._bg)
 
     def draw(self, x, values=None, time: Optional[float] = None, title: Optional[str] = None) -> np.ndarray:
         """Render one frame.
