@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
+import reprlib
+from fractions import Fraction
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
@@ -163,6 +166,20 @@ class Solver:
                                doc="set negative pressures to zero before the projection")
     check_every: int = key(4, kind="int", positive=True,
                            doc="iterations between convergence checks (host reads)")
+    retries: int = key(3, kind="int", nonneg=True,
+                       doc="a step whose pressure solve does not converge is redone with half "
+                           "the dt, at most this many times; then the run stops")
+
+
+@dataclass
+class Camera:
+    position: tuple = key(None, kind="vector", unit="m",
+                          doc="3D scenes: where the camera is; default: in front of the tank, to "
+                              "the right and above, far enough to frame it")
+    target: tuple = key(None, kind="vector", unit="m",
+                        doc="3D scenes: the point looked at; default: the container centre")
+    fov: float = key(35.0, kind="float", unit="deg", positive=True, maximum=170.0,
+                     doc="vertical field of view")
 
 
 @dataclass
@@ -178,6 +195,7 @@ class Output:
     video: bool = key(True, kind="bool", doc="write an MP4 of the run")
     resolution: tuple = key((1280, 720), kind="vector", item="int", unit="px",
                             doc="frame size (width, height)")
+    camera: Camera = key(Camera, kind="section", doc="the view of 3D frames (2D ignores it)")
     fields: list = key([], kind="list", item="str", choices=("vtk", "npz"),
                        doc="per-frame particle data written every 1/fps: vtk (a .vtu per frame "
                            "and a .pvd index for ParaView), npz (compressed numpy)")
@@ -217,6 +235,14 @@ class Scene:
 # ratio sqrt(2) is the first that makes the 2D moment matrix non-singular).
 MIN_SUPPORT_RATIO = {2: 2.0, 3: 1.8}
 MAX_PARTICLES = 50_000_000
+INT_LIMIT = 2**31 - 1        # integer keys end up in i32 Taichi fields
+MAX_RESOLUTION = 16384       # px per side of a frame
+MIN_RESOLUTION = (160, 120)  # smaller frames have no room for the axis labels (render.py)
+MEMORY_FRACTION = 0.8        # refuse a scene whose fields need more of the available memory
+MAX_SCENE_BYTES = 64 << 10   # a scene is a page of text (shipped: < 1 KiB); PyYAML reads ~100 KiB/s
+MAX_OBSTACLES = 8            # the fields hold this many obstacle boxes (fields.max_obstacles)
+MAX_DEPTH = 32               # nesting levels in a scene file (a scene needs 4)
+MAX_MERGED = 10_000          # key/value pairs that YAML merge keys (<<) may copy in all
 
 
 def _expect(src, path, msg):
@@ -230,8 +256,13 @@ def _number(v, src, path, kind, meta):
         if isinstance(v, float) and not v.is_integer():
             _expect(src, path, f"expected an integer, got {v!r}")
         v = int(v)
+        if not -INT_LIMIT <= v <= INT_LIMIT:
+            _expect(src, path, f"{_short(v)} is out of range (at most {INT_LIMIT:,} in size)")
     else:
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # an int beyond the float range, e.g. 10**400
+            _expect(src, path, f"expected a finite number{_unit(meta)}, got {_short(v)}")
         if not math.isfinite(v):
             _expect(src, path, f"expected a finite number{_unit(meta)}, got {v!r}")
     if meta.get("positive") and not v > 0:
@@ -249,9 +280,26 @@ def _unit(meta):
     return f" in {meta['unit']}" if meta.get("unit") else ""
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother = 3, 60, 60
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = _REPR.maxset = 6
+
+
+def _short(v) -> str:
+    """A bounded repr of user input: a few items, a few levels, never the whole structure
+    (an alias bomb shares its lists: the full repr would be exponentially long)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 64:
+        return f"an integer of {len(str(abs(v)))} digits" if v.bit_length() < 14000 else \
+            "an integer of more than 4000 digits"
+    try:
+        s = _REPR.repr(v)
+    except (ValueError, RecursionError):
+        s = "..."
+    return s if len(s) <= 80 else s[:77] + "..."
+
+
 def _show(v):
-    s = repr(v)
-    return f"{type(v).__name__} {s[:60]}{'...' if len(s) > 60 else ''}"
+    return f"{type(v).__name__} {_short(v)}"
 
 
 def _value(v, src, path, meta, dim):
@@ -282,7 +330,7 @@ def _value(v, src, path, meta, dim):
             v = [_value(x, src, f"{path}[{i}]", dict(kind="str", choices=meta["choices"]), dim)
                  for i, x in enumerate(v)]
             if len(set(v)) != len(v):
-                _expect(src, path, f"lists {v} with repeats")
+                _expect(src, path, f"lists {_short(v)} with repeats")
             return v
         else:
             v = [_number(x, src, f"{path}[{i}]", item, meta) for i, x in enumerate(v)]
@@ -290,7 +338,7 @@ def _value(v, src, path, meta, dim):
         raise AssertionError("sections are parsed by _section")
     if meta.get("choices") is not None and v not in meta["choices"]:
         choices = ", ".join(str(c) for c in meta["choices"])
-        _expect(src, path, f"expected one of {choices}, got {v!r}")
+        _expect(src, path, f"expected one of {choices}, got {_short(v)}")
     return v
 
 
@@ -300,12 +348,13 @@ def _section(cls, data, src, path, dim):
     known = {f.name: f for f in fields(cls) if f.metadata.get("kind") != "internal"}
     for k in data:
         if not isinstance(k, str):
-            _expect(src, _join(path, str(k)), "keys must be strings")
+            _expect(src, _join(path, _short(k)), f"keys must be strings, got {_show(k)}")
         if k not in known:
-            near = difflib.get_close_matches(k, known, n=1, cutoff=0.5)
+            near = difflib.get_close_matches(k, known, n=1, cutoff=0.5) if len(k) < 100 else []
             hint = f" (did you mean '{near[0]}'?)" if near else \
                 f" (valid keys: {', '.join(known)})"
-            _expect(src, _join(path, k), f"unknown key{hint}")
+            shown = k if len(k) <= 60 and k.isprintable() else _short(k)
+            _expect(src, _join(path, shown), f"unknown key{hint}")
     out = {}
     for name, f in known.items():
         p = _join(path, name)
@@ -325,7 +374,7 @@ def _section(cls, data, src, path, dim):
 def _cls(owner, name):
     return {"container": Container, "discretisation": Discretisation, "material": Material,
             "free_surface": FreeSurface, "shifting": Shifting, "time": Time, "solver": Solver,
-            "output": Output}[name]
+            "output": Output, "camera": Camera}[name]
 
 
 def _join(path, name):
@@ -338,14 +387,16 @@ def parse_scene(data: Any, source: str = "<scene>") -> Scene:
         raise SceneError(source, "", f"expected a mapping at the top level, got {_show(data)}")
     dim = data.get("dimension")
     if "dimension" not in data:  # a misspelt 'dimension' is an unknown key, not a missing one
-        near = difflib.get_close_matches("dimension", [k for k in data if isinstance(k, str)],
-                                         n=1, cutoff=0.75)
+        near = difflib.get_close_matches(
+            "dimension", [k for k in data if isinstance(k, str) and len(k) < 100],
+            n=1, cutoff=0.75)
         if near:
             raise SceneError(source, near[0], "unknown key (did you mean 'dimension'?)")
     if dim not in (2, 3) or isinstance(dim, bool):
         if "dimension" not in data:
             raise SceneError(source, "dimension", "missing key: 2 or 3")
-        raise SceneError(source, "dimension", f"expected 2 or 3, got {dim!r}")
+        raise SceneError(source, "dimension", f"expected 2 or 3, got {_short(dim)}")
+    dim = int(dim)  # 2.0 is 2
     scene = _section(Scene, data, source, "", dim)
     scene.source = source
     if scene.gravity is None:
@@ -360,11 +411,30 @@ def _check_box(src, path, box: Box):
             raise SceneError(src, path, f"upper[{i}] = {hi} must exceed lower[{i}] = {lo}")
 
 
+_NAME_BAD = re.compile(r"[/\\\x00-\x1f\x7f]")
+
+
+def _check_name(src, name: str):
+    # the run folder is renders/<name>: a name must not lead out of it
+    if not name.strip() or name in (".", "..") or _NAME_BAD.search(name) or len(name) > 200:
+        raise SceneError(src, "name", f"{_short(name)} cannot name a run folder: expected a "
+                                      f"non-empty name without slashes or control characters, "
+                                      f"not '.' or '..', at most 200 characters")
+
+
 def _check_consistency(s: Scene):
     src, d = s.source, s.discretisation
+    _check_name(src, s.name)
     _check_box(src, "container", s.container)
+    for i, (lo, hi) in enumerate(zip(s.container.lower, s.container.upper)):
+        if not math.isfinite(hi - lo):
+            raise SceneError(src, "container", f"spans more than {hi - lo} m along axis {i}")
     if not s.fluid_blocks:
         raise SceneError(src, "fluid_blocks", "expected at least one fluid block")
+    cam = s.output.camera
+    if cam.position is not None and cam.target is not None and \
+            math.dist(cam.position, cam.target) == 0.0:
+        raise SceneError(src, "output.camera.position", "must differ from output.camera.target")
     tol = 1e-9 * max(abs(v) for v in s.container.upper + s.container.lower) + 1e-12
     for i, b in enumerate(s.fluid_blocks):
         _check_box(src, f"fluid_blocks[{i}]", b)
@@ -372,6 +442,9 @@ def _check_consistency(s: Scene):
             raise SceneError(src, f"fluid_blocks[{i}]",
                              f"box {b.lower}..{b.upper} lies outside the container "
                              f"{s.container.lower}..{s.container.upper}")
+    if len(s.obstacles) > MAX_OBSTACLES:
+        raise SceneError(src, "obstacles", f"has {len(s.obstacles)} boxes; at most "
+                                           f"{MAX_OBSTACLES} are supported")
     for i, b in enumerate(s.obstacles):
         _check_box(src, f"obstacles[{i}]", b)
         if not s.container.contains(b, tol):
@@ -389,32 +462,206 @@ def _check_consistency(s: Scene):
     estimate = estimate_particles(s)
     if estimate > MAX_PARTICLES:
         raise SceneError(src, "discretisation.dx",
-                         f"asks for about {estimate:,} particles (limit {MAX_PARTICLES:,})")
+                         f"asks for about {_count(estimate)} particles (limit {MAX_PARTICLES:,})")
+    _check_memory(s, estimate)
     if s.time.dt_min >= s.time.dt_max:
         raise SceneError(src, "time.dt_min", "must be smaller than time.dt_max")
-    if len(s.output.resolution) != 2 or min(s.output.resolution) < 16:
-        raise SceneError(src, "output.resolution", "expected (width, height), each >= 16 px")
+    res = s.output.resolution
+    if len(res) != 2 or not (MIN_RESOLUTION[0] <= res[0] <= MAX_RESOLUTION and
+                             MIN_RESOLUTION[1] <= res[1] <= MAX_RESOLUTION):
+        raise SceneError(src, "output.resolution",
+                         f"expected (width, height) from {MIN_RESOLUTION[0]} x "
+                         f"{MIN_RESOLUTION[1]} to {MAX_RESOLUTION} x {MAX_RESOLUTION} px, "
+                         f"got {_short(res)}")
+
+
+def _count(n: int) -> str:
+    if n < 10**15:
+        return f"{n:,}"
+    digits = len(str(n))
+    return f"{int(str(n)[:3]) / 100:.2f}e{digits - 1}"
+
+
+def _cells(lo: float, hi: float, dx: float) -> int:
+    """Lattice points on [lo, hi] at spacing dx (exact when the quotient overflows)."""
+    q = (hi - lo) / dx
+    return (int(q) if math.isfinite(q) else int(Fraction(hi - lo) / Fraction(dx))) + 1
 
 
 def estimate_particles(s: Scene) -> int:
     """Upper estimate of fluid + wall + dummy particles, before anything is allocated."""
     dx = s.discretisation.dx
-    fluid = sum(math.prod(int((hi - lo) / dx) + 1 for lo, hi in zip(b.lower, b.upper))
+    fluid = sum(math.prod(_cells(lo, hi, dx) for lo, hi in zip(b.lower, b.upper))
                 for b in s.fluid_blocks)
     layers = 1 + (s.discretisation.dummy_layers or math.ceil(s.discretisation.support_ratio))
-    shell = math.prod(int((hi - lo) / dx) + 1 + 2 * layers
+    shell = math.prod(_cells(lo, hi, dx) + 2 * layers
                       for lo, hi in zip(s.container.lower, s.container.upper)) - \
-        math.prod(int((hi - lo) / dx) + 1 for lo, hi in zip(s.container.lower, s.container.upper))
-    obst = sum(math.prod(int((hi - lo) / dx) + 1 for lo, hi in zip(b.lower, b.upper))
+        math.prod(_cells(lo, hi, dx) for lo, hi in zip(s.container.lower, s.container.upper))
+    obst = sum(math.prod(_cells(lo, hi, dx) for lo, hi in zip(b.lower, b.upper))
                for b in s.obstacles)
     return fluid + max(shell, 0) + obst
+
+
+# ----------------------------------------------------------------------------- memory
+def default_capacity(dim: int, support_ratio: float) -> int:
+    """Neighbour-list capacity: 1.6x the lattice count inside the support, plus a margin.
+    Defined here (no Taichi) for the memory estimate; fields.py sizes the lists with it."""
+    r = support_ratio
+    ball = math.pi * r * r if dim == 2 else 4.0 / 3.0 * math.pi * r ** 3
+    return int(math.ceil(1.6 * ball)) + 8 if ball < 1e18 else 10**18
+
+
+def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") -> int:
+    """Bytes that ``fields.Fields`` (and the cell list) allocate per particle of capacity.
+
+    F = 8 (f64) or 4 (f32) bytes per float, I = 4 per i32, K = neighbour capacity, d = dim,
+    nb = 6 (2D) or 10 (3D) quadratic basis terms:
+
+    ======================  ===========================  ================================
+    field                   per particle                 2D f64, K = 54 (ratio 3)
+    ======================  ===========================  ================================
+    state scratch backup    3 x ((3d + 1) F + 3 I)       3 x (56 + 12) = 204
+      (Particle: x v normal p, kind id anchor)
+    index_of nnbr active    9 I                          36
+    stencil n_usable row
+    surface; cell_id perm
+      (neighbours.py)
+    nbr                     K I                          216
+    c_grad, c_lap, c_row    (d + 2) K F                  1728
+    mls_L g0 H m            (nb^2 + 2 nb + d nb) F       (36 + 12 + 12) x 8 = 480
+    rhs sol, 6 Krylov       8 F                          64
+    u_tilde grad_n shift    (3 d + 1) F                  56
+      nsum
+    ======================  ===========================  ================================
+
+    2D f64 at ratio 3: 2784 bytes; 3D f64 at ratio 3 (K = 189): 9972 bytes.  Plus, per
+    particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`.
+    """
+    F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
+    nb = 6 if dim == 2 else 10
+    struct = (3 * d + 1) * F + 3 * I
+    return (3 * struct + 9 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
+            + 8 * F + (3 * d + 1) * F)
+
+
+def estimate_memory(s: Scene, particles: int | None = None) -> int:
+    """Bytes the fields of a run of ``s`` will take, from the particle estimate.
+
+    Per-particle fields (:func:`bytes_per_particle`) times the particle estimate, plus the
+    block partial sums (4 f64 per 64 particles) and the cell list (3 i32 per cell over the
+    container, its dummy layers and, for an open top, three heights of headroom).
+    """
+    d = s.discretisation
+    n = estimate_particles(s) if particles is None else particles
+    k = d.max_neighbours or default_capacity(s.dimension, d.support_ratio)
+    total = n * bytes_per_particle(s.dimension, k, s.precision) + (n // 64 + 1) * 4 * 8
+    h0 = d.support_ratio * d.dx * (1.0 + 1e-6)
+    depth = ((d.dummy_layers or math.ceil(d.support_ratio)) + 2) * d.dx
+    cells = 1
+    for i, (lo, hi) in enumerate(zip(s.container.lower, s.container.upper)):
+        lo, hi = lo - depth, hi + depth + (3.0 * (hi - lo) if s.container.open_top and
+                                            i == s.dimension - 1 else 0.0)
+        q = (hi - lo) / h0
+        cells *= (int(q) if math.isfinite(q) else 10**308) + 1
+    return total + 3 * 4 * (cells + 1)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a run now (Linux MemAvailable, else the physical memory),
+    or None if unknown.  Tests monkeypatch this."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _gib(b: int) -> str:
+    if b < 2**30:
+        return f"{b / 2**20:,.1f} MiB"
+    return f"{b / 2**30:,.1f} GiB" if b < 2**30 * 10**15 else f"{_count(b // 2**30)} GiB"
+
+
+def _check_memory(s: Scene, particles: int):
+    avail = available_memory()
+    if not avail or avail <= 0:
+        return
+    need = estimate_memory(s, particles)
+    if need > MEMORY_FRACTION * avail:
+        k = s.discretisation.max_neighbours or default_capacity(s.dimension,
+                                                                s.discretisation.support_ratio)
+        raise SceneError(s.source, "discretisation.dx",
+                         f"asks for about {_count(particles)} particles needing about "
+                         f"{_gib(need)} ({bytes_per_particle(s.dimension, k, s.precision):,} "
+                         f"bytes each, {k} neighbours, {s.precision}); this machine has "
+                         f"{_gib(avail)} available (a run may use "
+                         f"{MEMORY_FRACTION:.0%}): use a larger dx")
 
 
 class _Loader(yaml.SafeLoader):
     """Safe loading (tags never construct objects) that also reads ``1e-3`` as a float.
 
     PyYAML follows YAML 1.1, where a float needs a dot (``1.0e-3``); ``1e-3`` would be a string.
+    Hostile input is bounded: nesting deeper than MAX_DEPTH levels is refused before Python's
+    recursion limit is reached, and merge keys (``<<: [*a, *a, ...]``, which copy key/value
+    pairs and so can grow exponentially, a "billion laughs") may copy MAX_MERGED pairs in all.
+    Plain aliases are shared, not copied, and everything that shows a value in a message
+    bounds its length (``_short``).
     """
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._depth, self._merged = 0, 0
+
+    def compose_node(self, parent, index):
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested more than {MAX_DEPTH} levels deep",
+                    self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def flatten_mapping(self, node):
+        # SafeConstructor.flatten_mapping, counting the pairs that merges copy
+        merge, index = [], 0
+        while index < len(node.value):
+            key_node, value_node = node.value[index]
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                del node.value[index]
+                subs = value_node.value if isinstance(value_node, yaml.SequenceNode) else \
+                    [value_node]
+                if not isinstance(value_node, (yaml.MappingNode, yaml.SequenceNode)) or \
+                        not all(isinstance(m, yaml.MappingNode) for m in subs):
+                    raise yaml.constructor.ConstructorError(
+                        "while constructing a mapping", node.start_mark,
+                        "expected a mapping or list of mappings for merging",
+                        value_node.start_mark)
+                for m in subs:
+                    self.flatten_mapping(m)
+                for m in reversed(subs):
+                    self._merged += len(m.value)
+                    if self._merged > MAX_MERGED:
+                        raise yaml.constructor.ConstructorError(
+                            "while constructing a mapping", node.start_mark,
+                            f"merge keys (<<) copy more than {MAX_MERGED:,} entries",
+                            value_node.start_mark)
+                    merge.extend(m.value)
+            elif key_node.tag == "tag:yaml.org,2002:value":
+                key_node.tag = "tag:yaml.org,2002:str"
+                index += 1
+            else:
+                index += 1
+        if merge:
+            node.value = merge + node.value
 
 
 _Loader.add_implicit_resolver(
@@ -422,8 +669,28 @@ _Loader.add_implicit_resolver(
     re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
 
 
+class _BadYAML(Exception):
+    def __init__(self, message):
+        super().__init__(message)
+        self.message = message
+
+
 def _yaml(text):
-    return yaml.load(text, Loader=_Loader)
+    """Parse YAML text safely; any failure is a :class:`_BadYAML` with a one-line reason."""
+    try:
+        return yaml.load(text, Loader=_Loader)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or e
+        raise _BadYAML(f"not valid YAML{where}: {problem}") from None
+    except RecursionError:  # a backstop: compose_node bounds the depth first
+        raise _BadYAML(f"not valid YAML: nested more than {MAX_DEPTH} levels deep") from None
+    except (ValueError, KeyError, TypeError, AttributeError, IndexError, OverflowError) as e:
+        # PyYAML's constructors let these out: !!bool maybe (KeyError), !!int 12x and an
+        # integer of more than 4300 digits (ValueError), !!timestamp 2001-99 (ValueError) ...
+        raise _BadYAML(f"not valid YAML: cannot read a value "
+                       f"({type(e).__name__}: {_short(str(e))})") from None
 
 
 def load_scene(path: str | Path, overrides: list[str] | None = None) -> Scene:
@@ -431,18 +698,23 @@ def load_scene(path: str | Path, overrides: list[str] | None = None) -> Scene:
     path = Path(path)
     src = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:  # bounded: /dev/zero or a log file is not a scene
+            raw = f.read(MAX_SCENE_BYTES + 1)
     except OSError as e:
-        raise SceneError(src, "", f"cannot read scene file: {e.strerror}") from None
+        raise SceneError(src, "", f"cannot read scene file: {e.strerror or e}") from None
+    if len(raw) > MAX_SCENE_BYTES:
+        raise SceneError(src, "", f"cannot read scene file: larger than "
+                                  f"{MAX_SCENE_BYTES:,} bytes; a scene is a short text file")
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise SceneError(src, "", f"cannot read scene file: not UTF-8 text "
                                   f"(byte {e.start})") from None
+    text = text.replace("\r\n", "\n")  # what read_text did (universal newlines)
     try:
         data = _yaml(text)  # safe: tags never construct objects
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise SceneError(src, "", f"not valid YAML{where}: {getattr(e, 'problem', e)}") from None
+    except _BadYAML as e:
+        raise SceneError(src, "", e.message) from None
     for ov in overrides or []:
         data = apply_override(data, ov, src)
     return parse_scene(data, src)
@@ -455,8 +727,8 @@ def apply_override(data, text: str, source: str):
     path, raw = text.split("=", 1)
     try:
         value = _yaml(raw)
-    except yaml.YAMLError:
-        raise SceneError(source, path, f"override value {raw!r} is not valid YAML") from None
+    except _BadYAML as e:
+        raise SceneError(source, path, f"override value {_short(raw)} is {e.message}") from None
     if not isinstance(data, dict):
         raise SceneError(source, "", "expected a mapping at the top level")
     node, parts = data, path.split(".")
