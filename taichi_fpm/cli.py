@@ -17,6 +17,10 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 DOCS_MARKER = "<!-- generated: scene keys -->"
 
 
+class UsageError(ValueError):
+    """Options that do not go together."""
+
+
 def _scene_docs(args) -> int:
     if not args.write:
         sys.stdout.write(scene_docs())
@@ -87,9 +91,13 @@ def cmd_check(args) -> int:
 # -- run ----------------------------------------------------------------------------------------
 def _run(scene, args) -> tuple[int, Path]:
     from .runner import run
-    out = Path(args.out) if args.out else Path("renders") / scene.name
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        raise UsageError("--resume names the run folder: leave out --out")
+    if args.resume and args.overwrite:
+        raise UsageError("--resume continues a run, --overwrite replaces it: choose one")
+    out = Path(args.resume or args.out or Path("renders") / scene.name)
     rc = run(scene, out, arch=args.arch, video=not args.no_video, end_time=args.end_time,
-             progress=not args.quiet)
+             progress=not args.quiet, overwrite=args.overwrite, resume=bool(args.resume))
     return rc, out
 
 
@@ -138,6 +146,8 @@ def cmd_validate(args) -> int:
     wall_x = scene.container.lower[0]
     g = float(np.linalg.norm(scene.gravity))
     Zmax = (scene.container.upper[0] - wall_x) / L
+    if scene.obstacles:      # Martin & Moyce's curve holds up to the first obstacle only
+        Zmax = min(Zmax, (min(b.lower[0] for b in scene.obstacles) - wall_x) / L)
     fe = front_errors(pr["t"], pr["front"], L, g, Zmax=Zmax, wall_x=wall_x)
     he = height_errors(pr["t"], pr["residual_height"], L, g)
     print(f"\nsurge front against Martin & Moyce (1952), L = {L:g} m, T = t sqrt(2g/L), Z = x/L")
@@ -181,6 +191,11 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--end-time", type=float, metavar="T", help="simulated end time, s")
         p.add_argument("--no-video", action="store_true", help="do not write animation.mp4")
         p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+        p.add_argument("--overwrite", action="store_true",
+                       help="replace the run already in the run folder")
+        p.add_argument("--resume", metavar="RUN_DIR",
+                       help="continue the run in RUN_DIR from its checkpoint.npz (same scene; "
+                            "the end time and output keys may change)")
 
     p = sub.add_parser("run", help="run a scene and write its run folder")
     p.add_argument("scene", help="scene YAML file")
@@ -204,9 +219,11 @@ def main(argv=None) -> int:
     if getattr(args, "end_time", None) is not None and not args.end_time > 0:
         _err("--end-time must be positive")
         return 2
+    from .checkpoint import CheckpointError
+    from .runner import RunFolderError
     try:
         return args.func(args)
-    except SceneError as e:
+    except (SceneError, RunFolderError, CheckpointError, UsageError) as e:
         _err(str(e))
         return 2
     except KeyboardInterrupt:

@@ -6,12 +6,14 @@ dimension; tests rely on that to stay fast.
 """
 
 
-import math
 
 import taichi as ti
 
-# Particle kinds (same codes as geometry.py)
-FLUID, WALL, DUMMY = 0, 1, 2
+# Particle kinds (geometry.py defines them). ESCAPED: fluid that left the cell grid; it is
+# kept, frozen where it left, counted, and takes no part in anything.
+from .geometry import DUMMY, ESCAPED, FLUID, WALL
+
+KINDS = (FLUID, WALL, DUMMY, ESCAPED)
 
 # Stencil status per particle (mls.py)
 STENCIL_QUADRATIC, STENCIL_LINEAR, STENCIL_NONE = 0, 1, 2
@@ -22,13 +24,6 @@ ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN, ROW_EXTRAPOLATED = 0, 1, 2, 
 # Weights and derivative modes, as runtime codes
 WEIGHTS = {"gaussian": 0, "spline4": 1, "bump": 2}
 MODES = {"diffuse": 0, "full": 1}
-
-
-def default_capacity(dim: int, support_ratio: float) -> int:
-    """Neighbour-list capacity: 1.6x the lattice count inside the support, plus a margin."""
-    r = support_ratio
-    ball = math.pi * r * r if dim == 2 else 4.0 / 3.0 * math.pi * r ** 3
-    return int(math.ceil(1.6 * ball)) + 8
 
 
 @ti.data_oriented
@@ -46,6 +41,7 @@ class Fields:
         self.index_of = ti.field(ti.i32, shape=capacity)  # id -> current (cell-order) index
         self.state = self.Particle.field(shape=capacity)
         self.scratch = self.Particle.field(shape=capacity)
+        self.backup = self.Particle.field(shape=capacity)   # state before the step (retries)
         self.n = ti.field(ti.i32, shape=())
 
         # Run-time parameters of the stencils (so that kernels compile once per dimension)
@@ -105,6 +101,21 @@ class Fields:
         self.h0[None] = h0
         self.weight[None] = WEIGHTS[weight]
         self.mode[None] = MODES[mode]
+
+
+@ti.kernel
+def backup_state(f: ti.template()):
+    """Keep the state at the start of a step, so the step can be redone with a smaller dt."""
+    for i in range(f.n[None]):
+        f.backup[i] = f.state[i]
+
+
+@ti.kernel
+def restore_state(f: ti.template()):
+    """Back to the state saved by backup_state (order and id map included)."""
+    for i in range(f.n[None]):
+        f.state[i] = f.backup[i]
+        f.index_of[f.backup[i].id] = i
 
 
 def _f64_ok() -> bool:

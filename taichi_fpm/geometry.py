@@ -22,8 +22,8 @@ import numpy as np
 
 from .scene import Scene
 
-FLUID, WALL, DUMMY = 0, 1, 2
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy"}
+FLUID, WALL, DUMMY, ESCAPED = 0, 1, 2, 3
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy", ESCAPED: "escaped"}
 
 
 @dataclass

@@ -17,7 +17,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .fields import DUMMY, Fields
+from .fields import DUMMY, ESCAPED, FLUID, Fields
 
 
 class NeighbourError(RuntimeError):
@@ -39,8 +39,11 @@ class CellList:
         self.cursor = ti.field(ti.i32, shape=max_cells)
         self.cell_id = ti.field(ti.i32, shape=fields.capacity)
         self.perm = ti.field(ti.i32, shape=fields.capacity)
-        self.escaped = ti.field(ti.i32, shape=())
-        self.escaped_at = ti.field(ti.i32, shape=())
+        self.escaped = ti.field(ti.i32, shape=())      # fluid that left the grid this update
+        self.escaped_at = ti.field(ti.i32, shape=())   # one of them (id)
+        self.lost = ti.field(ti.i32, shape=())         # walls or dummies outside: a bug
+        self.nonfinite = ti.field(ti.i32, shape=())    # NaN/inf positions (the id in lost_at)
+        self.lost_at = ti.field(ti.i32, shape=())
         self.ncells = 0
 
     # -- grid -----------------------------------------------------------------------------
@@ -83,11 +86,28 @@ class CellList:
         for c in range(ncells):
             self.count[c] = 0
         self.escaped[None] = 0
+        self.lost[None] = 0
+        self.nonfinite[None] = 0
+        self.escaped_at[None] = 2147483647    # the smallest id is reported: reproducible logs
+        self.lost_at[None] = 2147483647
         for i in range(self.f.n[None]):
-            c = self.cell_of(self.f.state[i].x)
-            if not self.inside(c):
-                ti.atomic_add(self.escaped[None], 1)
-                self.escaped_at[None] = self.f.state[i].id
+            x = self.f.state[i].x
+            c = self.cell_of(x)
+            if not (ti.abs(x).max() < 1e30):         # NaN or inf: an error, not an escape
+                ti.atomic_add(self.nonfinite[None], 1)
+                ti.atomic_min(self.lost_at[None], self.f.state[i].id)
+                c = ti.Vector.zero(ti.i32, self.dim)
+            elif not self.inside(c):
+                kind = self.f.state[i].kind
+                if kind == FLUID:     # frozen where it left; counted by the simulation
+                    ti.atomic_add(self.escaped[None], 1)
+                    ti.atomic_min(self.escaped_at[None], self.f.state[i].id)
+                    self.f.state[i].kind = ESCAPED
+                    self.f.state[i].v = ti.Vector.zero(float, self.dim)
+                    self.f.state[i].p = 0.0
+                elif kind != ESCAPED:
+                    ti.atomic_add(self.lost[None], 1)
+                    ti.atomic_min(self.lost_at[None], self.f.state[i].id)
                 for a in ti.static(range(self.dim)):  # park it at the edge so the sort completes
                     c[a] = ti.min(ti.max(c[a], 0), self.grid_n[None][a] - 1)
             lin = self.linear(c)
@@ -137,7 +157,7 @@ class CellList:
         cap = ti.static(self.f.max_neighbours)
         for i in range(self.f.n[None]):
             cnt = 0
-            if self.f.state[i].kind != DUMMY:
+            if self.f.state[i].kind != DUMMY and self.f.state[i].kind != ESCAPED:
                 xi = self.f.state[i].x
                 self.f.nbr[i, 0] = i
                 cnt = 1
@@ -147,7 +167,8 @@ class CellList:
                     if self.inside(c):
                         lin = self.linear(c)
                         for j in range(self.start[lin], self.start[lin + 1]):
-                            if j != i and (self.f.state[j].x - xi).norm_sqr() < r2:
+                            if j != i and self.f.state[j].kind != ESCAPED and \
+                                    (self.f.state[j].x - xi).norm_sqr() < r2:
                                 if cnt < cap:
                                     self.f.nbr[i, cnt] = j
                                 cnt += 1
@@ -156,8 +177,10 @@ class CellList:
                     self.f.overflow_at[None] = i
             self.f.nnbr[i] = ti.min(cnt, cap)
 
-    def update(self, radius: float, reorder: bool = True):
-        """Sort particles into cells (reordering them) and build the neighbour lists."""
+    def update(self, radius: float, reorder: bool = True) -> int:
+        """Sort particles into cells (reordering them) and build the neighbour lists.  Returns
+        the number of fluid particles that left the grid in this update (now ESCAPED; their id
+        in ``escaped_at``); a wall or dummy outside the grid is an error."""
         if radius > self.cell_size[None] * (1 + 1e-12):
             raise NeighbourError(f"support radius {radius} exceeds the cell size "
                                  f"{self.cell_size[None]}")
@@ -169,18 +192,21 @@ class CellList:
             self._sort_cells(nc)
             self._reorder()     # counts and cell starts are unchanged by the reorder
         self._lists(radius)
-        escaped, overflow = self.escaped[None], self.f.overflow[None]
-        if escaped:
-            pid = self.escaped_at[None]
-            raise NeighbourError(f"{escaped} particle(s) left the domain "
+        escaped, lost, overflow = self.escaped[None], self.lost[None], self.f.overflow[None]
+        if self.nonfinite[None]:
+            raise NeighbourError(f"{self.nonfinite[None]} particle(s) have a non-finite position "
+                                 f"(e.g. particle id {self.lost_at[None]})")
+        if lost:
+            raise NeighbourError(f"{lost} wall or dummy particle(s) left the domain "
                                  f"{self.lo.round(6).tolist()}..{self.hi.round(6).tolist()} "
-                                 f"(e.g. particle id {pid})")
+                                 f"(e.g. particle id {self.lost_at[None]})")
         if overflow:
             i = self.f.overflow_at[None]
             raise NeighbourError(
                 f"particle id {self.f.state[i].id} at {np.round(self.f.state[i].x.to_numpy(), 6)} "
                 f"has {overflow} neighbours but the lists hold {self.f.max_neighbours}: raise "
                 f"discretisation.max_neighbours (particles are clustering)")
+        return escaped
 
     def order_is_sorted(self) -> bool:
         """Are the particles in cell order? (recomputes the cell ids; for tests)"""

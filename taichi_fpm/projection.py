@@ -169,7 +169,9 @@ class Projection:
                     for k in range(self.f.nnbr[i]):
                         div += self.f.c_grad[i, k].dot(self.f.u_tilde[self.f.nbr[i, k]])
                     rhs = rho / dt * div
-                    self.f.diag[D_NSUM] += self.f.nsum[i]
+                    # rounded to 2^-20, so the atomic f64 sum is exact in any order (runs
+                    # reproduce their diagnostics bit for bit)
+                    self.f.diag[D_NSUM] += ti.round(self.f.nsum[i] * 1048576.0) / 1048576.0
                     self.f.diag[D_NINTERIOR] += 1.0
             elif kind == WALL:
                 if self.f.active[i] and extrapolate:

@@ -2,36 +2,50 @@
 
 ``run(scene, out_dir, arch)`` steps a :class:`~taichi_fpm.simulation.Simulation` and writes
 
-- ``log.txt``          human log: backend, particle counts, dx, h0, n0, first dt, one line per frame;
+- ``log.txt``          human log: backend, particle counts, dx, h0, n0, first dt, one line per
+                       frame, warnings (escaped particles, retried steps);
 - ``steps.jsonl``      ``StepInfo.record()`` of every step (plus ``wall_s``), flushed per line;
 - ``probes.csv``       every 1/probe_fps of simulated time: front, residual_height, max_speed,
                        surface_level (``probes.ProbeWriter``);
 - ``animation.mp4``    one frame every 1/fps (2D scenes, unless video is off);
 - ``still_tT.png``     stills at ``output.stills``;
-- ``final_state.npz``  x, v, p, kind, id (+ surface, t, step) of the last state, always;
-- ``summary.json``     status, steps, wall time, time per phase, counts, backend.
+- ``fields/``          per-frame particle data (``output.fields``): ``frame_NNNNN.vtu`` indexed
+                       by ``fields.pvd`` (ParaView), and/or ``frame_NNNNN.npz``;
+- ``checkpoint.npz``   the full state every ``output.checkpoint_interval``, at the end and on
+                       Ctrl-C (``--resume`` continues from it);
+- ``final_state.npz``  x, v, p, kind, id (+ surface, t, step) of the last (good) state, always;
+- ``failure.vtu``      after a NaN or a divergence: the offending particles and neighbours;
+- ``summary.json``     the run's metadata: version, git revision, scene file and hash, all
+                       resolved parameters, arch, counts, start and end, time per phase, status.
 
-Outputs fall on the first step at or past each frame time (the solver picks dt).  Ctrl-C stops
-cleanly (video kept, final state written); a :class:`SimulationError` is logged, the state at
-the failure is written and ``run`` returns non-zero.
+Outputs fall on the first step at or past each frame time (the solver picks dt).  A folder
+that holds a run is not overwritten unless asked.  Ctrl-C stops after the step in progress
+(video kept, checkpoint written); a :class:`SimulationError` is logged, the last good state is
+written and ``run`` returns non-zero; an output that cannot be written (a full disk) stops the
+run without touching the last checkpoint.
 """
 from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from . import backend
-from .fields import FLUID
+from . import backend, checkpoint, metadata
+from .fields import ESCAPED, FLUID
 from .probes import ProbeWriter, front_position, residual_height
 from .scene import Scene
 
-#: return codes of :func:`run`
-OK, FAILED, INTERRUPTED = 0, 1, 130
+#: return codes of :func:`run` (and of the CLI)
+OK, FAILED, BAD_INPUT, INTERRUPTED = 0, 1, 2, 130
+FIELDS_DIR, FIELDS_INDEX, FAILURE_FILE = "fields", "fields.pvd", "failure.vtu"
 
 PROBE_NAMES = ("front", "residual_height", "max_speed", "surface_level")
 OUTPUT_FILES = ("log.txt", "steps.jsonl", "probes.csv", "animation.mp4", "final_state.npz",
@@ -52,6 +66,27 @@ def colour_range(scene: Scene) -> tuple[str, str, float, str]:
     if scene.output.colour_by == "pressure":
         return "pressure", "Pa", scene.material.density * g * H, "plasma"
     return "speed", "m/s", math.sqrt(2.0 * g * H), "viridis"
+
+
+def make_frame3d(scene: Scene):
+    """A :class:`render3d.Frame3D` for a 3D scene: the camera of ``output.camera`` (by default
+    one that frames the container), the container's edges, the obstacles translucent."""
+    from .render3d import Camera, Frame3D
+    lo = np.array(scene.container.lower, float)
+    hi = np.array(scene.container.upper, float)
+    cam, res = scene.output.camera, tuple(scene.output.resolution)
+    if cam.position is None:
+        camera = Camera.fit(lo, hi, fov_deg=cam.fov, aspect=res[0] / res[1], margin=1.25)
+        if cam.target is not None:
+            camera = Camera(camera.position, cam.target, cam.fov)
+    else:
+        camera = Camera(cam.position, cam.target if cam.target is not None else 0.5 * (lo + hi),
+                        cam.fov)
+    label, unit, vmax, cmap = colour_range(scene)
+    return Frame3D(camera, resolution=res, field_label=label, unit=unit, vmin=0.0, vmax=vmax,
+                   cmap=cmap, container=(lo, hi),
+                   obstacles=[(b.lower, b.upper) for b in scene.obstacles],
+                   particle_radius=0.5 * scene.discretisation.dx)
 
 
 def make_frame(scene: Scene):
@@ -147,8 +182,8 @@ class Progress:
 
 
 class _Log:
-    def __init__(self, path: Path, echo, progress: Progress):
-        self.f = open(path, "w", encoding="utf-8")
+    def __init__(self, path: Path, echo, progress: Progress, append: bool = False):
+        self.f = open(path, "a" if append else "w", encoding="utf-8")
         self.echo, self.progress = echo, progress
 
     def __call__(self, msg: str = "", echo: bool = True):
@@ -172,183 +207,434 @@ def start_backend(arch: str | None, precision: str, announce=None) -> backend.Ba
     return backend.init(arch, precision, announce=announce)
 
 
+class RunFolderError(RuntimeError):
+    """The run folder cannot be used: it holds another run, or it cannot be written."""
+
+
 def write_state(path: Path, sim) -> None:
     s = sim.state()
     np.savez(path, x=s["x"], v=s["v"], p=s["p"], kind=s["kind"], id=s["id"],
              surface=s["surface"], t=sim.t, step=sim.step_count)
 
 
+def _existing_outputs(out: Path) -> list[str]:
+    names = [n for n in OUTPUT_FILES + (checkpoint.NAME, FIELDS_INDEX, FAILURE_FILE)
+             if (out / n).exists()]
+    names += sorted(p.name for p in out.glob("still_t*.png"))
+    if (out / FIELDS_DIR).is_dir():
+        names.append(FIELDS_DIR + "/")
+    return names
+
+
+def prepare_folder(out: Path, overwrite: bool, resume: bool) -> None:
+    """Create ``out`` (and check it can be written); refuse to replace a run in it unless
+    ``overwrite``; with ``overwrite``, remove that run's outputs (nothing else)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise RunFolderError(f"cannot write the run folder {out}: {e.strerror or e}") from None
+    if resume:
+        return
+    old = _existing_outputs(out)
+    if old and not overwrite:
+        raise RunFolderError(f"{out} already holds a run ({', '.join(old[:5])}"
+                             f"{', ...' if len(old) > 5 else ''}): pass --overwrite to replace "
+                             f"it, --resume to continue it, or --out for another folder")
+    for name in old:
+        p = out / name.rstrip("/")
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+class Outputs:
+    """Everything a run writes while it runs, and when: probes, frames (video, stills),
+    per-frame particle data, with their schedule.  ``position()`` is the part of a checkpoint
+    that lets a resumed run continue the same files."""
+
+    def __init__(self, scene: Scene, out: Path, end: float, video: bool, log,
+                 position: dict | None = None):
+        self.scene, self.out, self.log = scene, out, log
+        o = scene.output
+        self.period = 1.0 / o.fps
+        self.pperiod = 1.0 / max(o.probe_fps, o.fps)
+        self.eps = 1e-9 * max(end, 1.0)
+        pos = position or {}
+        self.next_k, self.next_p = pos.get("next_k", 0), pos.get("next_p", 0)
+        self.n_frames, self.n_fields = pos.get("n_frames", 0), pos.get("n_fields", 0)
+        self.stills = sorted(s for s in pos.get("stills", o.stills) if s <= end + 1e-12)
+        self.stills_written = list(pos.get("stills_written", []))
+        if position:
+            for name, size in position["sizes"].items():   # drop what followed the checkpoint
+                with open(out / name, "r+b") as f:
+                    f.truncate(size)
+        self.steps_f = open(out / "steps.jsonl", "a" if position else "w", encoding="utf-8")
+        self.probes = ProbeWriter(out / "probes.csv", PROBE_NAMES, append=bool(position))
+        self.formats = set(o.fields)
+        self.pvd = None
+        if self.formats:
+            (out / FIELDS_DIR).mkdir(exist_ok=True)
+            if "vtk" in self.formats:
+                from .vtk import PvdSeries
+                self.pvd = PvdSeries(out / FIELDS_INDEX, pos.get("pvd"))
+        self.writer = None
+        self.frame = make_frame(scene) if scene.dimension == 2 else make_frame3d(scene)
+        if video and o.video:
+            self._open_video(position)
+
+    def _open_video(self, position):
+        from .render import VideoWriter
+        path = self.out / "animation.mp4"
+        old = None
+        if position and path.exists():
+            old = path.with_name("animation.before-resume.mp4")
+            os.replace(path, old)
+        self.writer = VideoWriter(path, fps=self.scene.output.fps)
+        if old is None:
+            return
+        try:      # the frames up to the checkpoint, re-encoded into the continued video
+            import imageio.v2 as iio
+            with iio.get_reader(str(old), format="FFMPEG") as r:
+                for k, img in enumerate(r.iter_data()):
+                    if k >= self.n_frames:
+                        break
+                    self.writer.append(img)
+            old.unlink()
+        except Exception as e:  # noqa: BLE001 - a killed run leaves an unreadable MP4
+            self.log(f"warning: the video before the checkpoint could not be read ({e}); it is "
+                     f"kept as {old.name} and animation.mp4 starts at the resume time")
+
+    def position(self) -> dict:
+        self.steps_f.flush()
+        return {"next_k": self.next_k, "next_p": self.next_p, "n_frames": self.n_frames,
+                "n_fields": self.n_fields, "stills": self.stills,
+                "stills_written": self.stills_written,
+                "pvd": self.pvd.entries if self.pvd else None,
+                "sizes": {"steps.jsonl": self.steps_f.tell(),
+                          "probes.csv": os.path.getsize(self.out / "probes.csv")}}
+
+    def record_step(self, info, wall_s: float) -> None:
+        rec = info.record()
+        rec["wall_s"] = wall_s
+        self.steps_f.write(json.dumps(rec) + "\n")
+        self.steps_f.flush()
+
+    def write(self, sim, info) -> None:
+        """The outputs due at the simulation's current time (nothing if none is due)."""
+        t, eps = sim.t, self.eps
+        due_frame = t >= self.next_k * self.period - eps
+        due_probe = t >= self.next_p * self.pperiod - eps
+        due_stills = [s for s in self.stills if t >= s - eps]
+        if not (due_frame or due_probe or due_stills):
+            return
+        st = sim.state()
+        fluid = st["kind"] == FLUID
+        pv = None
+        if due_probe:
+            pv = probe_values(self.scene, st)
+            self.probes.write(t, pv)
+            self.next_p = max(self.next_p + 1, int(math.floor((t + eps) / self.pperiod)) + 1)
+        img = None
+        if self.frame is not None and (due_frame or due_stills):
+            vals = (st["p"][fluid] if self.scene.output.colour_by == "pressure"
+                    else np.linalg.norm(st["v"][fluid], axis=1))
+            img = self.frame.draw(st["x"][fluid], vals, time=t, title=self.scene.name)
+        if due_frame:
+            if self.writer is not None:
+                self.writer.append(img)
+            self._fields(st, t)
+            self.n_frames += 1
+            pv = pv or probe_values(self.scene, st)
+            step_txt = (f"step {info.step:6d}  dt {info.dt:.2e}  umax {info.umax:.3g}  "
+                        f"ppe {info.ppe.iterations} it  surface {info.surface}"
+                        if info is not None else "initial state")
+            self.log(f"t = {t:.4f} s  {step_txt}  front {pv['front']:.4f}  "
+                     f"level {pv['surface_level']:.4f}", echo=False)
+            self.next_k = max(self.next_k + 1, int(math.floor((t + eps) / self.period)) + 1)
+        for s in due_stills:
+            self.stills.remove(s)
+            if img is not None:
+                from .render import save_png
+                name = f"still_t{s:.3f}.png"
+                save_png(img, self.out / name)
+                self.stills_written.append(name)
+
+    def _fields(self, st: dict, t: float) -> None:
+        if not self.formats:
+            return
+        stem = f"{FIELDS_DIR}/frame_{self.n_fields:05d}"
+        data = field_arrays(st)
+        if "npz" in self.formats:
+            tmp = self.out / f"{stem}.npz.part"
+            with open(tmp, "wb") as f:
+                np.savez_compressed(f, t=t, **data)
+            os.replace(tmp, self.out / f"{stem}.npz")
+        if "vtk" in self.formats:
+            from .vtk import write_vtu
+            write_vtu(self.out / f"{stem}.vtu", data["x"], point_data=vtk_point_data(data))
+            self.pvd.add(t, f"{stem}.vtu")
+        self.n_fields += 1
+
+    def close(self) -> list[str]:
+        problems = []
+        for h in (self.steps_f, self.probes, self.writer):
+            if h is not None:
+                try:
+                    h.close()
+                except Exception as e:  # noqa: BLE001 - keep going: the state matters more
+                    problems.append(f"closing an output failed: {e}")
+        return problems
+
+
+def field_arrays(st: dict) -> dict:
+    """Per-particle data of a frame: position, velocity, pressure, kind, id, surface flag."""
+    return {"x": st["x"], "v": st["v"], "p": st["p"], "kind": st["kind"].astype(np.int32),
+            "id": st["id"].astype(np.int32), "surface": st["surface"].astype(np.int32)}
+
+
+def vtk_point_data(d: dict) -> dict:
+    return {"velocity": d["v"], "speed": np.linalg.norm(d["v"], axis=1), "pressure": d["p"],
+            "kind": d["kind"], "id": d["id"], "free_surface": d["surface"]}
+
+
+class _Interrupts:
+    """Ctrl-C asks the run to stop after the step in progress (the state stays consistent);
+    a second Ctrl-C interrupts at once."""
+
+    def __init__(self):
+        self.requested, self._old = False, None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
 # -- the run ----------------------------------------------------------------------------------
 def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True,
-        end_time: float | None = None, progress: bool = True, *, echo=print) -> int:
+        end_time: float | None = None, progress: bool = True, *, echo=print,
+        overwrite: bool = False, resume: bool = False) -> int:
     """Run ``scene`` to ``end_time`` (default ``scene.time.end``); outputs go to ``out_dir``
-    (default ``renders/<scene.name>``).  ``arch``: cpu, gpu, cuda, vulkan, or None to use the
-    Taichi instance already started.  ``echo`` prints the log's main lines (None: quiet).
-    Returns 0 (finished), 1 (SimulationError) or 130 (interrupted)."""
-    from .simulation import Simulation, SimulationError
-
+    (default ``renders/<scene.name>``), which must not hold another run unless ``overwrite``.
+    ``resume``: continue the run in ``out_dir`` from its checkpoint.  ``arch``: cpu, gpu,
+    cuda, vulkan, or None to use the Taichi instance already started.  ``echo`` prints the
+    log's main lines (None: quiet).  Returns OK, FAILED or INTERRUPTED; raises RunFolderError
+    or CheckpointError, before anything runs, when the folder or its checkpoint cannot be
+    used."""
     out = Path(out_dir) if out_dir is not None else Path("renders") / scene.name
-    out.mkdir(parents=True, exist_ok=True)
-    for name in OUTPUT_FILES:
-        (out / name).unlink(missing_ok=True)
-    for old in out.glob("still_t*.png"):
-        old.unlink()
-    end = float(end_time) if end_time is not None else scene.time.end
-    prog = Progress(end, progress)
-    log = _Log(out / "log.txt", echo, prog)
-    wall0 = time.perf_counter()
-    status, message, rc = "finished", "", OK
-    sim = steps_f = probes = writer = frame = None
-    n_frames, stills_written = 0, []
-    be = None
-    try:
-        be = start_backend(arch, scene.precision)
+    ck = None
+    params = metadata.scene_parameters(scene)
+    if resume:
+        ck = checkpoint.load(out)
+        diff = metadata.incompatible(ck["meta"]["parameters"], params)
+        if diff:
+            raise checkpoint.CheckpointError(
+                f"{out / checkpoint.NAME} was written by a different scene; changed: "
+                + "; ".join(diff[:6]) + (" ..." if len(diff) > 6 else ""))
+    prepare_folder(out, overwrite, resume)
+    return _Run(scene, out, arch, video, end_time, progress, echo, ck, params).go()
+
+
+class _Run:
+    def __init__(self, scene, out, arch, video, end_time, progress, echo, ck, params):
+        self.scene, self.out, self.arch, self.video = scene, out, arch, video
+        self.end = float(end_time) if end_time is not None else scene.time.end
+        self.ck, self.params = ck, params
+        self.prog = Progress(self.end, progress)
+        self.log = _Log(out / "log.txt", echo, self.prog, append=ck is not None)
+        self.record = metadata.base_record(scene)
+        self.record.update(started=metadata.now(), end_time=self.end, resumed_from=None)
+        self.sim = self.outputs = self.be = None
+        self.status, self.message, self.rc = "finished", "", OK
+        self.output_s, self.last_ck = 0.0, None
+        self.wall_before = 0.0          # wall time of the run's earlier parts (resume)
+
+    # -- setup --------------------------------------------------------------------------------
+    def _start(self):
+        from .simulation import Simulation
+        scene, log = self.scene, self.log
+        self.be = start_backend(self.arch, scene.precision)
         log(f"scene {scene.name} ({scene.source}), {scene.dimension}D")
-        log(be.describe())
-        sim = Simulation(scene, log=lambda m: log(str(m)))
+        log(self.be.describe())
+        self.sim = sim = Simulation(scene, log=lambda m: log(str(m)))
         c = sim.counts()
         log(f"particles: {c['fluid']} fluid, {c['wall']} wall, {c['dummy']} dummy "
             f"({sum(c.values())} in all)")
         log(f"dx = {sim.dx:g} m, h0 = {sim.h0:g} m (support ratio "
             f"{scene.discretisation.support_ratio:g}), n0 = {sim.n0:.6g}, neighbour capacity "
             f"{sim.f.max_neighbours}")
-        log(f"expected first dt = {sim.dt:.3e} s; end time {end:g} s; outputs every "
-            f"{1.0 / scene.output.fps:.4g} s")
-        steps_f = open(out / "steps.jsonl", "w", encoding="utf-8")
-        probes = ProbeWriter(out / "probes.csv", PROBE_NAMES)
-        want_video = video and scene.output.video
-        if scene.dimension == 2:
-            frame = make_frame(scene)
-            if want_video:
-                from .render import VideoWriter
-                writer = VideoWriter(out / "animation.mp4", fps=scene.output.fps)
-        elif want_video or scene.output.stills:
-            log("note: frames are drawn for 2D scenes only: no video or stills")
-        period = 1.0 / scene.output.fps
-        pperiod = 1.0 / max(scene.output.probe_fps, scene.output.fps)
-        stills = sorted(s for s in scene.output.stills if s <= end + 1e-12)
-        eps = 1e-9 * max(end, 1.0)
-        next_k = 0            # index of the next frame time k * period
-        next_p = 0            # index of the next probe time k * pperiod
+        position = None
+        if self.ck is not None:
+            checkpoint.restore(sim, self.ck)
+            runner = self.ck["meta"]["runner"]
+            position = runner["outputs"]
+            self.wall_before = runner.get("wall_s", 0.0)
+            self.record["resumed_from"] = {"t": sim.t, "step": sim.step_count}
+            log(f"resumed from {self.out / checkpoint.NAME} at t = {sim.t:.5f} s, step "
+                f"{sim.step_count}")
+        log(f"{'next' if self.ck else 'expected first'} dt = {sim.dt:.3e} s; end time "
+            f"{self.end:g} s; outputs every {1.0 / scene.output.fps:.4g} s")
+        self.outputs = Outputs(scene, self.out, self.end, self.video, log, position)
+        ci = scene.output.checkpoint_interval
+        self.next_c = int(math.floor(sim.t / ci + 1e-9)) + 1 if ci > 0 else None
+        if self.ck is None:
+            try:   # surface flags for the initial frame (step 1 redoes this)
+                sim.cells.update(sim.h0)
+                sim.surface.detect()
+            except Exception:  # noqa: BLE001 - only the initial surface_level depends on it
+                pass
+            self.outputs.write(sim, None)
 
-        def output(info):
-            nonlocal next_k, next_p, n_frames
-            t = sim.t
-            due_frame = t >= next_k * period - eps
-            due_probe = t >= next_p * pperiod - eps
-            due_stills = [s for s in stills if t >= s - eps]
-            if not (due_frame or due_probe or due_stills):
-                return
-            st = sim.state()
-            fluid = st["kind"] == FLUID
-            if due_probe:
-                pv = probe_values(scene, st)
-                probes.write(t, pv)
-                next_p = max(next_p + 1, int(math.floor((t + eps) / pperiod)) + 1)
-            img = None
-            if frame is not None and (due_frame or due_stills):
-                vals = (st["p"][fluid] if scene.output.colour_by == "pressure"
-                        else np.linalg.norm(st["v"][fluid], axis=1))
-                img = frame.draw(st["x"][fluid], vals, time=t, title=scene.name)
-            if due_frame:
-                if writer is not None:
-                    writer.append(img)
-                n_frames += 1
-                pv = probe_values(scene, st) if not due_probe else pv
-                step_txt = (f"step {info.step:6d}  dt {info.dt:.2e}  umax {info.umax:.3g}  "
-                            f"ppe {info.ppe.iterations} it  surface {info.surface}"
-                            if info is not None else "initial state")
-                log(f"t = {t:.4f} s  {step_txt}  front {pv['front']:.4f}  "
-                    f"level {pv['surface_level']:.4f}", echo=False)
-                next_k = max(next_k + 1, int(math.floor((t + eps) / period)) + 1)
-            for s in due_stills:
-                stills.remove(s)
-                if img is not None:
-                    from .render import save_png
-                    name = f"still_t{s:.3f}.png"
-                    save_png(img, out / name)
-                    stills_written.append(name)
+    def _checkpoint(self):
+        t0 = time.perf_counter()
+        runner = {"outputs": self.outputs.position(),
+                  "wall_s": self.wall_before + time.perf_counter() - self.wall0}
+        checkpoint.save(self.out / checkpoint.NAME, self.sim, runner, self.params)
+        self.last_ck = (self.sim.t, self.sim.step_count)
+        self.output_s += time.perf_counter() - t0
 
-        try:   # surface flags for the initial frame (step 1 redoes this)
-            sim.cells.update(sim.h0)
-            sim.surface.detect()
-        except Exception:  # noqa: BLE001 - only the initial surface_level depends on it
-            pass
-        output(None)
-        while sim.t < end - eps:
-            step_wall = time.perf_counter()
+    # -- the loop -----------------------------------------------------------------------------
+    def go(self) -> int:
+        from .simulation import SimulationError
+        self.wall0 = time.perf_counter()
+        sim = None
+        try:
+            with _Interrupts() as stop:
+                self._start()
+                sim, out, eps = self.sim, self.outputs, self.outputs.eps
+                ci = self.scene.output.checkpoint_interval
+                while sim.t < self.end - eps and not stop.requested:
+                    w = time.perf_counter()
+                    try:
+                        info = sim.step()
+                    except SimulationError as e:
+                        self._failed(e)
+                        break
+                    w1 = time.perf_counter()
+                    out.record_step(info, w1 - w)
+                    out.write(sim, info)
+                    if self.next_c is not None and sim.t >= self.next_c * ci - eps:
+                        self._checkpoint()
+                        self.next_c = int(math.floor((sim.t + eps) / ci)) + 1
+                    self.output_s += time.perf_counter() - w1
+                    self.prog.update(sim.t, sim.step_count)
+                if stop.requested:
+                    raise KeyboardInterrupt
+                self.prog.update(sim.t, sim.step_count, force=True)
+        except KeyboardInterrupt:
+            self.status, self.rc = "interrupted", INTERRUPTED
+            if self.sim is not None and self.sim.recover():
+                self.log("the step in progress was undone")
+            self.message = (f"interrupted at t = {self.sim.t:.4f} s, step {self.sim.step_count}"
+                            if self.sim is not None else "interrupted before the first step")
+            self.log(self.message)
+        except SimulationError as e:      # from the constructor
+            self._failed(e)
+        except OSError as e:             # an output could not be written (disk full, ...)
+            self.status, self.rc = "failed", FAILED
+            kept = (f"the last checkpoint (t = {self.last_ck[0]:.5f} s, step {self.last_ck[1]}) "
+                    f"is intact in {self.out / checkpoint.NAME}" if self.last_ck
+                    else "no checkpoint had been written yet")
+            self.message = f"writing the outputs failed: {e}; {kept}"
+            self.log(f"error: {self.message}")
+        except BaseException as e:
+            self.status, self.message = "crashed", f"{type(e).__name__}: {e}"
+            self.rc = FAILED
             try:
-                info = sim.step()
-            except SimulationError as e:
-                status, message, rc = "failed", str(e), FAILED
-                log(f"error: {e}")
-                break
-            rec = info.record()
-            rec["wall_s"] = time.perf_counter() - step_wall
-            steps_f.write(json.dumps(rec) + "\n")
-            steps_f.flush()
-            output(info)
-            prog.update(sim.t, sim.step_count)
+                self.log(f"error: {self.message}", echo=False)
+                first = next((ln for ln in self.message.splitlines() if ln.strip()), self.message)
+                self.log.echo and self.log.echo(f"error: {first} (details in log.txt)")
+            finally:
+                self._finish()
+            raise
+        self._finish()
+        return self.rc
+
+    def _failed(self, e):
+        self.status, self.message, self.rc = "failed", str(e), FAILED
+        self.log(f"error: {e}")
+        diag = getattr(e, "diagnostic", None)
+        if diag is not None:
+            try:
+                from .vtk import write_vtu
+                pd = vtk_point_data(diag)
+                pd["offending"] = diag["offending"]
+                write_vtu(self.out / FAILURE_FILE, diag["x"], point_data=pd)
+                self.log(f"the offending particles and their neighbours: {FAILURE_FILE}")
+            except (OSError, ValueError) as we:
+                self.log(f"warning: could not write {FAILURE_FILE}: {we}")
+
+    # -- the end ------------------------------------------------------------------------------
+    def _finish(self):
+        sim, log, out = self.sim, self.log, self.out
+        self.prog.clear()
+        if sim is not None:
+            for what, fn in ((checkpoint.NAME, self._final_checkpoint),
+                             ("final_state.npz", lambda: write_state(out / "final_state.npz", sim))):
+                try:
+                    fn()
+                except Exception as e:  # noqa: BLE001 - report, keep what is there
+                    log(f"warning: could not write {what}: {e}")
+        if self.outputs is not None:
+            for problem in self.outputs.close():
+                log(f"warning: {problem}")
+        wall = time.perf_counter() - self.wall0
+        rec = self.record
+        rec.update(status=self.status, exit_code=self.rc, message=self.message,
+                   ended=metadata.now(), wall_s=wall, wall_s_total=self.wall_before + wall)
+        if sim is not None:
+            steps = sim.step_count
+            timings = dict(sim.timings, output=self.output_s)
+            rec.update({
+                "t": sim.t, "steps": steps, "steps_per_s": steps / wall if wall > 0 else None,
+                "timings_s": timings,
+                "timings_ms_per_step": {k: 1e3 * v / steps for k, v in timings.items()}
+                if steps else {},
+                "counts": sim.counts(), "escaped_ids": self._escaped_ids(),
+                "retried_steps": sim.retries, "dx": sim.dx, "h0": sim.h0, "n0": sim.n0,
+                "frames": self.outputs.n_frames if self.outputs else 0,
+                "stills": self.outputs.stills_written if self.outputs else [],
+                "checkpoint": ({"t": self.last_ck[0], "step": self.last_ck[1]}
+                               if self.last_ck else None)})
+        if self.be is not None:
+            rec["arch"] = {"requested": self.be.requested, "arch": self.be.arch,
+                           "precision": self.be.precision}
+        try:
+            with open(out / "summary.json", "w", encoding="utf-8") as f:
+                json.dump(rec, f, indent=2)
+        except OSError as e:
+            log(f"warning: could not write summary.json: {e}")
+        if sim is not None:
+            ph = ", ".join(f"{k} {v:.2f}" for k, v in rec["timings_s"].items())
+            log(f"{self.status}: t = {sim.t:.4f} s after {sim.step_count} steps in {wall:.1f} s "
+                f"wall ({ph} s)")
         else:
-            prog.update(sim.t, sim.step_count, force=True)
-    except KeyboardInterrupt:
-        status, rc = "interrupted", INTERRUPTED
-        message = (f"interrupted at t = {sim.t:.4f} s, step {sim.step_count}" if sim is not None
-                   else "interrupted before the first step")
-        log(message)
-    except SimulationError as e:      # from the constructor
-        status, message, rc = "failed", str(e), FAILED
-        log(f"error: {e}")
-    except BaseException as e:
-        status, message = "crashed", f"{type(e).__name__}: {e}"
-        try:
-            log(f"error: {message}", echo=False)
-            first = next((ln for ln in message.splitlines() if ln.strip()), message)
-            log.echo and log.echo(f"error: {first} (details in log.txt)")
-        finally:
-            _finish(out, log, prog, sim, steps_f, probes, writer, status, message, wall0, end,
-                    be, n_frames, stills_written)
-        raise
-    _finish(out, log, prog, sim, steps_f, probes, writer, status, message, wall0, end, be,
-            n_frames, stills_written)
-    return rc
+            log(f"{self.status} after {wall:.1f} s")
+        log(f"outputs in {out}")
+        log.close()
 
+    def _final_checkpoint(self):
+        """The state at the end (finished or interrupted) is a checkpoint too, so a run can be
+        continued to a later end time; after a failure the last good checkpoint stays."""
+        if self.status in ("finished", "interrupted") and self.outputs is not None and \
+                (self.last_ck is None or self.last_ck[1] != self.sim.step_count):
+            self._checkpoint()
 
-def _finish(out, log, prog, sim, steps_f, probes, writer, status, message, wall0, end, be,
-            n_frames, stills_written):
-    prog.clear()
-    for h in (steps_f, probes, writer):
-        if h is not None:
-            try:
-                h.close()
-            except Exception as e:  # noqa: BLE001 - keep going: the state matters more
-                log(f"warning: closing an output failed: {e}")
-    wall = time.perf_counter() - wall0
-    summary = {"status": status, "message": message, "scene": None, "end_time": end,
-               "wall_s": wall}
-    if sim is not None:
-        try:
-            write_state(out / "final_state.npz", sim)
-        except Exception as e:  # noqa: BLE001
-            log(f"warning: could not write final_state.npz: {e}")
-        steps = sim.step_count
-        summary.update({
-            "scene": sim.scene.name, "t": sim.t, "steps": steps,
-            "steps_per_s": steps / wall if wall > 0 else None,
-            "timings_s": dict(sim.timings),
-            "timings_ms_per_step": {k: 1e3 * v / steps for k, v in sim.timings.items()}
-            if steps else {},
-            "counts": sim.counts(), "dx": sim.dx, "h0": sim.h0, "n0": sim.n0,
-            "frames": n_frames, "stills": stills_written})
-    if be is not None:
-        summary["arch"] = {"requested": be.requested, "arch": be.arch, "precision": be.precision}
-    with open(out / "summary.json", "w", encoding="utf-8") as f:
-        json.dump(summary, f, indent=2)
-    if sim is not None:
-        ph = ", ".join(f"{k} {v:.2f}" for k, v in sim.timings.items())
-        log(f"{status}: t = {sim.t:.4f} s after {sim.step_count} steps in {wall:.1f} s "
-            f"wall ({ph} s)")
-    else:
-        log(f"{status} after {wall:.1f} s")
-    log(f"outputs in {out}")
-    log.close()
+    def _escaped_ids(self) -> list[int]:
+        if not self.sim.escaped:
+            return []
+        st = self.sim.state()
+        return sorted(int(i) for i in st["id"][st["kind"] == ESCAPED])

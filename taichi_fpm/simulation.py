@@ -16,15 +16,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bicgstab import BiCGSTAB, SolveResult
-from .fields import FLUID, WALL, Fields, default_capacity, load_state, read_state
-from .geometry import Geometry, Particles, build_particles, dummy_layer_count
+from .fields import (FLUID, WALL, Fields, backup_state, load_state,
+                     read_state, restore_state)
+from .geometry import KIND_NAMES, Geometry, Particles, build_particles, dummy_layer_count
 from .mls import Stencils
 from .neighbours import CellList, cells_for_box
 from .ppe import PressureRows
-from .projection import (D_BALLISTIC, D_DRY, D_FALLBACK, D_NAN, D_NAN_AT, D_NINTERIOR,
+from .projection import (D_BALLISTIC, D_DRY, D_FALLBACK, D_NAN, D_NINTERIOR,
                          D_NSUM, D_PENETRATION, D_SHIFT_MAX, D_SURFACE, D_UMAX, D_COLLISIONS,
                          Projection)
-from .scene import Scene
+from .scene import Scene, default_capacity
 from .surface import SurfaceDetector, lattice_kernel_sum
 
 
@@ -47,6 +48,9 @@ class StepInfo:
     mean_n_ratio: float
     shift_max: float
     collisions: int = 0
+    nan: int = 0
+    retries: int = 0
+    escaped: int = 0
     timings: dict = field(default_factory=dict)
 
     def record(self) -> dict:
@@ -55,7 +59,7 @@ class StepInfo:
                 "surface": self.surface, "fallback": self.fallback, "ballistic": self.ballistic,
                 "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
                 "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
-                "collisions": self.collisions}
+                "collisions": self.collisions, "retries": self.retries, "escaped": self.escaped}
 
 
 PHASES = ("advect", "neighbours", "stencils", "ppe", "project")
@@ -109,7 +113,9 @@ class Simulation:
         self.timings = {k: 0.0 for k in PHASES}
         self._g3 = np.zeros(3)
         self._g3[:self.dim] = self.g
-        self._ppe_failures = 0
+        self._in_step = False  # between backup_state and the end of a step
+        self.retries = 0      # steps redone with a smaller dt
+        self.escaped = 0      # fluid particles that left the grid (kept, kind ESCAPED)
 
     def _set_geometry(self):
         f, geo = self.f, self.geometry
@@ -135,16 +141,69 @@ class Simulation:
 
     # -- one step ---------------------------------------------------------------------------
     def step(self, dt: float = None) -> StepInfo:
+        """Advance one step.  A step whose pressure solve does not converge is redone from the
+        saved state with half the dt, at most ``solver.retries`` times.  On a failure (NaN,
+        divergence, a failed solve after the retries, a neighbour-list error) the fields are put
+        back to the last good state and a :class:`SimulationError` is raised whose
+        ``diagnostic`` holds the offending particles and their neighbours."""
         dt = self.dt if dt is None else dt
+        sc = self.scene
+        backup_state(self.f)
+        self._in_step = True
+        for attempt in range(sc.solver.retries + 1):
+            info, escaped = self._attempt(dt)
+            if info.ppe.converged or attempt == sc.solver.retries or info.nan or \
+                    not math.isfinite(info.ppe.residual):     # a smaller dt will not cure a NaN
+                break
+            restore_state(self.f)
+            self.retries += 1
+            self.log(f"step {self.step_count + 1}, t = {self.t + dt:.5f} s: {info.ppe.describe()}; "
+                     f"redoing the step with dt = {dt / 2:.3e} s")
+            dt *= 0.5
+        info.retries = attempt
+        if info.nan or not math.isfinite(info.ppe.residual):
+            self._fail(f"{info.nan} particle(s) got a non-finite velocity; "
+                       f"PPE: {info.ppe.describe()}", info.step, info.t, "nan")
+        if not info.ppe.converged:
+            self._fail(f"the pressure solve did not converge, even after {attempt} retries with "
+                       f"dt halved down to {dt:.3e} s ({info.ppe.describe()})", info.step, info.t,
+                       None)
+        next_dt = self.next_dt(info.umax)
+        if next_dt < sc.time.dt_min:
+            self._fail(f"dt = {next_dt:.3e} s fell below time.dt_min (max speed "
+                       f"{info.umax:.3g} m/s): the run is diverging", info.step, info.t, "fast")
+        if escaped:
+            self.escaped += escaped
+            self._report_escape(escaped, info)
+        self.t, self.step_count, self.dt = self.t + dt, self.step_count + 1, next_dt
+        self._in_step = False
+        info.step, info.t, info.escaped = self.step_count, self.t, self.escaped
+        return info
+
+    def recover(self) -> bool:
+        """After a step was cut short (Ctrl-C inside it): back to the state at its start, which
+        matches ``t`` and ``step_count``.  True if there was anything to undo."""
+        if not self._in_step:
+            return False
+        restore_state(self.f)
+        self._in_step = False
+        return True
+
+    def _attempt(self, dt: float):
+        """Steps 1-6 of one time step from the current state; t and the step count stay."""
         sc, f = self.scene, self.f
         clock = _time.perf_counter
         t0 = clock()
         self.proj.advect(dt, sc.discretisation.wall_guard * self.dx)
         t1 = clock()
         try:
-            self.cells.update(self.h0)
+            escaped = self.cells.update(self.h0)
         except RuntimeError as e:
-            raise SimulationError(f"step {self.step_count + 1}, t = {self.t + dt:.5f} s: {e}") from None
+            c = self.cells
+            culprit = ("nan" if c.nonfinite[None] else
+                       [int(f.overflow_at[None])] if f.overflow[None] else
+                       [int(f.index_of[c.lost_at[None]])])
+            self._fail(str(e), self.step_count + 1, self.t + dt, culprit)
         t2 = clock()
         self.surface.detect()
         self.stencils.build()
@@ -171,33 +230,77 @@ class Simulation:
         for k, a, b in zip(PHASES, (t0, t1, t2, t3, t4), (t1, t2, t3, t4, t5)):
             self.timings[k] += b - a
         diag = f.diag.to_numpy()
-        self.t += dt
-        self.step_count += 1
-        info = StepInfo(step=self.step_count, t=self.t, dt=dt, ppe=res, umax=float(diag[D_UMAX]),
+        info = StepInfo(step=self.step_count + 1, t=self.t + dt, dt=dt, ppe=res,
+                        umax=float(diag[D_UMAX]),
                         surface=int(diag[D_SURFACE]), fallback=int(diag[D_FALLBACK]),
                         ballistic=int(diag[D_BALLISTIC]), dry_walls=int(diag[D_DRY]),
                         penetration=int(diag[D_PENETRATION]),
                         mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.n0),
                         shift_max=float(diag[D_SHIFT_MAX]),
-                        collisions=int(diag[D_COLLISIONS]) // 2)
-        if diag[D_NAN] > 0:
-            raise SimulationError(
-                f"step {self.step_count}, t = {self.t:.5f} s: {int(diag[D_NAN])} particle(s) "
-                f"got a non-finite velocity (e.g. particle id {int(diag[D_NAN_AT])}); "
-                f"PPE: {res.describe()}")
-        if not res.converged:
-            self._ppe_failures += 1
-            if self._ppe_failures >= 5:
-                raise SimulationError(f"step {self.step_count}, t = {self.t:.5f} s: the pressure "
-                                      f"solve failed 5 steps in a row ({res.describe()})")
-        else:
-            self._ppe_failures = 0
-        self.dt = self.next_dt(info.umax)
-        if self.dt < sc.time.dt_min:
-            raise SimulationError(f"step {self.step_count}, t = {self.t:.5f} s: dt = {self.dt:.3e} s "
-                                  f"fell below time.dt_min (max speed {info.umax:.3g} m/s): "
-                                  f"the run is diverging")
-        return info
+                        collisions=int(diag[D_COLLISIONS]) // 2, nan=int(diag[D_NAN]))
+        return info, escaped
+
+    # -- failures ---------------------------------------------------------------------------
+    def _fail(self, what: str, step: int, t: float, culprit):
+        """Describe the offending particles and their neighbourhood, put the fields back to the
+        last good state and raise.  ``culprit``: "nan" (non-finite x or v), "fast" (the fastest
+        fluid particle), indices (current order), or None (no particular one)."""
+        st = self.state()
+        bad = np.zeros(len(st["x"]), bool)
+        if culprit == "nan":
+            bad = ~(np.isfinite(st["v"]).all(axis=1) & np.isfinite(st["x"]).all(axis=1))
+        elif culprit == "fast":
+            speed = np.linalg.norm(st["v"], axis=1)
+            fluid = (st["kind"] == FLUID) & np.isfinite(speed)
+            if fluid.any():
+                bad[int(np.argmax(np.where(fluid, speed, -1.0)))] = True
+        elif culprit is not None:
+            bad[list(culprit)] = True
+        text, diagnostic = self.neighbourhood(np.flatnonzero(bad), st)
+        restore_state(self.f)
+        self._in_step = False
+        err = SimulationError(f"step {step}, t = {t:.5f} s: {what}{text}\n"
+                              f"the fields hold the last good state (t = {self.t:.5f} s, "
+                              f"step {self.step_count})")
+        err.diagnostic = diagnostic
+        raise err
+
+    def neighbourhood(self, bad: np.ndarray, st: dict, limit: int = 12):
+        """(text, arrays) for the particles at indices ``bad`` of ``st`` and everything within
+        h0 of them (by distance, so it works whatever state the lists are in): the text lists
+        the first one's neighbourhood, the arrays (for failure.vtu) all of them."""
+        if len(bad) == 0:
+            return "", None
+        x = st["x"]
+        fin = np.isfinite(x).all(axis=1)
+        near = lambda k: np.flatnonzero(fin & (np.linalg.norm(x - x[k], axis=1) < self.h0))
+        fmt = lambda k: (f"id {st['id'][k]} {KIND_NAMES.get(int(st['kind'][k]), '?')} at "
+                         f"{np.array2string(x[k], precision=5)} v "
+                         f"{np.array2string(st['v'][k], precision=3)} p {st['p'][k]:.4g} "
+                         f"surface {int(st['surface'][k])}")
+        i = int(bad[0])
+        nb = [int(j) for j in near(i) if j != i] if fin[i] else []
+        lines = [f"\n  offending particle: {fmt(i)} ({len(bad)} particle(s) in all)",
+                 f"  {len(nb)} particles within h0 (first {limit}, nearest first):"]
+        nb.sort(key=lambda j: np.linalg.norm(x[j] - x[i]))
+        lines += [f"    {fmt(j)}" for j in nb[:limit]]
+        members = set(int(k) for k in bad)
+        for k in bad[:50]:
+            if fin[k]:
+                members.update(int(j) for j in near(k))
+        idx = np.array(sorted(members))
+        diagnostic = {k: st[k][idx] for k in ("x", "v", "p", "kind", "id", "surface")}
+        diagnostic["offending"] = np.isin(idx, bad).astype(np.int32)
+        return "\n".join(lines), diagnostic
+
+    def _report_escape(self, count: int, info: StepInfo):
+        pid = self.cells.escaped_at[None]
+        k = int(self.f.index_of[pid])
+        x = self.f.state[k].x.to_numpy()
+        self.log(f"warning: step {info.step}, t = {info.t:.5f} s: {count} fluid particle(s) "
+                 f"left the cell grid {self.cells.lo.round(4).tolist()}..{self.cells.hi.round(4).tolist()} "
+                 f"(e.g. id {pid} at {np.round(x, 4).tolist()}); they are kept, frozen, as "
+                 f"'escaped' ({self.escaped} in all)")
 
     # -- state access (for probes, rendering and output; copies to numpy) ---------------------
     def state(self) -> dict:
@@ -207,5 +310,8 @@ class Simulation:
         return s
 
     def counts(self) -> dict:
+        """Particle counts: fluid (still in the flow), escaped, wall and dummy."""
         P = self.particles
-        return {"fluid": P.count(FLUID), "wall": P.count(WALL), "dummy": P.n - P.count(FLUID) - P.count(WALL)}
+        fluid = P.count(FLUID)
+        return {"fluid": fluid - self.escaped, "escaped": self.escaped, "wall": P.count(WALL),
+                "dummy": P.n - fluid - P.count(WALL)}

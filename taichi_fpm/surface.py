@@ -108,7 +108,7 @@ class SurfaceDetector:
                 self.f.active[i] = 1 - surf
                 self.f.nsum[i] = s
                 self.f.grad_n[i] = g
-            elif kind == DUMMY:
+            elif kind != FLUID:      # dummies, escaped particles
                 self.f.surface[i] = 0
                 self.f.active[i] = 0
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from _core import core, load
-from taichi_fpm.fields import DUMMY, load_state, read_state
+from taichi_fpm.fields import DUMMY, ESCAPED, WALL, load_state, read_state
 from taichi_fpm.neighbours import NeighbourError
 
 
@@ -90,18 +90,35 @@ def test_overflow_raises(dim):
 
 
 @pytest.mark.parametrize("dim", (2, 3))
-def test_particle_outside_grid_raises(dim):
+def test_fluid_outside_grid_is_kept_as_escaped(dim):
     c = core(dim)
     rng = np.random.default_rng(4)
     x = rng.random((300, dim))
     x[17, 0] = 1.5
-    load_state(c.f, x, np.zeros(300, np.int32))
+    v = np.ones((300, dim))
+    load_state(c.f, x, np.zeros(300, np.int32), v=v)
+    c.cl.set_grid(np.zeros(dim), np.ones(dim), 0.1)
+    assert c.cl.update(0.1) == 1 and c.cl.escaped_at[None] == 17
+    st = read_state(c.f)
+    k = int(np.flatnonzero(st["id"] == 17)[0])
+    # kept where it left, frozen, never in anyone's neighbour list (itself included)
+    assert st["kind"][k] == ESCAPED and st["x"][k, 0] == 1.5 and not st["v"][k].any()
+    nn, nb = c.f.nnbr.to_numpy()[:300], c.f.nbr.to_numpy()[:300]
+    assert nn[k] == 0 and not any(k in nb[i, :nn[i]] for i in range(300))
+    assert c.cl.update(0.1) == 0          # counted once
+    assert (read_state(c.f)["kind"] == ESCAPED).sum() == 1
+
+
+@pytest.mark.parametrize("dim", (2, 3))
+def test_wall_outside_grid_raises(dim):
+    c = core(dim)
+    x = np.random.default_rng(4).random((300, dim))
+    x[17, 0] = -1e-9
+    kind = np.zeros(300, np.int32)
+    kind[17] = WALL
+    load_state(c.f, x, kind)
     c.cl.set_grid(np.zeros(dim), np.ones(dim), 0.1)
     with pytest.raises(NeighbourError, match="left the domain .*particle id 17"):
-        c.cl.update(0.1)
-    x[17, 0] = -1e-9
-    load_state(c.f, x, np.zeros(300, np.int32))
-    with pytest.raises(NeighbourError, match="particle id 17"):
         c.cl.update(0.1)
 
 

@@ -1,0 +1,184 @@
+"""What a run folder holds: per-frame particle data (VTK, npz), checkpoints and --resume, run
+metadata, refusal to overwrite, and a disk that fills up.
+
+Three short runs of the coarse dam break (dx = 14.6 mm, 200 fluid particles, 60 steps): A to
+t = 0.06 s; B to 0.03 s and then resumed to 0.06 s; C to 0.06 s again.  A and B must agree bit
+for bit (resume), and so must A and C (determinism).
+"""
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taichi_fpm import checkpoint, cli
+from taichi_fpm.probes import read_probes
+
+meshio = pytest.importorskip("meshio")
+
+ROOT = Path(__file__).resolve().parents[1]
+DAM = str(ROOT / "scenes" / "dam_break_2d.yaml")
+OPTS = ["--set", "discretisation.dx=0.0146", "--set", "output.resolution=[320,240]",
+        "--set", "output.checkpoint_interval=0.01", "--set", "output.fields=[vtk,npz]",
+        "--set", "output.fps=60", "--quiet"]
+
+
+def run(*args):
+    return cli.main(["run", DAM, *OPTS, *map(str, args)])
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    a, b, c = (tmp_path_factory.mktemp(n) for n in "abc")
+    assert run("--end-time", 0.06, "--out", a) == 0
+    assert run("--end-time", 0.03, "--out", b) == 0
+    assert checkpoint.load(b)["meta"]["step"] == 30
+    assert run("--end-time", 0.06, "--resume", b) == 0
+    assert run("--end-time", 0.06, "--out", c, "--no-video") == 0
+    return a, b, c
+
+
+def steps(folder):
+    recs = [json.loads(s) for s in (folder / "steps.jsonl").read_text().splitlines()]
+    for r in recs:
+        r.pop("wall_s")
+    return recs
+
+
+def same_outputs(x, y):
+    """Every output of two run folders, bit for bit (wall times aside)."""
+    assert steps(x) == steps(y)
+    assert (x / "probes.csv").read_bytes() == (y / "probes.csv").read_bytes()
+    assert (x / "fields.pvd").read_text() == (y / "fields.pvd").read_text()
+    fx = sorted(p.name for p in (x / "fields").iterdir())
+    assert fx == sorted(p.name for p in (y / "fields").iterdir()) and len(fx) == 8
+    for name in fx:
+        if name.endswith(".vtu"):
+            assert (x / "fields" / name).read_bytes() == (y / "fields" / name).read_bytes()
+        else:
+            with np.load(x / "fields" / name) as p, np.load(y / "fields" / name) as q:
+                assert all(np.array_equal(p[k], q[k]) for k in p.files)
+    with np.load(x / "final_state.npz") as p, np.load(y / "final_state.npz") as q:
+        assert all(np.array_equal(p[k], q[k]) for k in p.files)
+
+
+def test_resumed_run_matches_the_uninterrupted_one_bitwise(runs):
+    a, b, _ = runs
+    same_outputs(a, b)
+    import imageio.v2 as iio
+    counts = [iio.get_reader(str(f / "animation.mp4"), format="FFMPEG").count_frames()
+              for f in (a, b)]
+    assert counts == [4, 4]          # the video was continued, not restarted
+    log = (b / "log.txt").read_text()
+    assert "resumed from" in log and "t = 0.03000 s, step 30" in log
+    sb = json.loads((b / "summary.json").read_text())
+    assert sb["resumed_from"] == {"t": pytest.approx(0.03), "step": 30} and sb["steps"] == 60
+
+
+def test_two_runs_write_identical_outputs(runs):
+    a, _, c = runs
+    same_outputs(a, c)
+
+
+def test_vtk_frames_open_and_match_the_npz_frames(runs):
+    a = runs[0]
+    pvd = (a / "fields.pvd").read_text()
+    names = [ln.split('file="')[1].split('"')[0] for ln in pvd.splitlines() if "DataSet" in ln]
+    times = [float(ln.split('timestep="')[1].split('"')[0]) for ln in pvd.splitlines()
+             if "DataSet" in ln]
+    assert len(names) == 4 and np.all(np.diff(times) > 0) and times[0] == 0.0
+    for name in names:
+        m = meshio.read(a / name)
+        with np.load(a / name.replace(".vtu", ".npz")) as z:
+            assert np.array_equal(m.points[:, :2], z["x"]) and not m.points[:, 2].any()
+            assert np.array_equal(m.point_data["pressure"], z["p"])
+            assert np.array_equal(m.point_data["velocity"][:, :2], z["v"])
+            assert np.array_equal(m.point_data["kind"], z["kind"])
+            assert np.array_equal(m.point_data["free_surface"], z["surface"])
+            assert np.array_equal(m.point_data["id"], z["id"])
+
+
+def test_a_written_frame_is_the_solver_state(tmp_path):
+    from taichi_fpm.runner import field_arrays, vtk_point_data
+    from taichi_fpm.scene import load_scene
+    from taichi_fpm.simulation import Simulation
+    from taichi_fpm.vtk import write_vtu
+    sim = Simulation(load_scene(DAM, ["discretisation.dx=0.0146"]), log=lambda m: None)
+    for _ in range(5):
+        sim.step()
+    st = sim.state()
+    d = field_arrays(st)
+    write_vtu(tmp_path / "f.vtu", d["x"], vtk_point_data(d))
+    m = meshio.read(tmp_path / "f.vtu")
+    assert np.array_equal(m.points[:, :2], st["x"])
+    assert np.array_equal(m.point_data["velocity"][:, :2], st["v"])
+    assert np.array_equal(m.point_data["pressure"], st["p"])
+    assert np.allclose(m.point_data["speed"], np.linalg.norm(st["v"], axis=1), rtol=0, atol=0)
+    assert np.array_equal(m.point_data["free_surface"], st["surface"])
+    assert np.abs(st["p"]).max() > 0 and len(m.points) == len(st["x"])
+
+
+def test_metadata(runs):
+    a = runs[0]
+    s = json.loads((a / "summary.json").read_text())
+    assert s["status"] == "finished" and s["exit_code"] == 0
+    assert s["taichi_fpm_version"] and s["scene_file"].endswith("dam_break_2d.yaml")
+    assert s["scene_sha256"] == hashlib.sha256(Path(DAM).read_bytes()).hexdigest()
+    assert s["git"] is None or len(s["git"]["revision"]) == 40
+    p = s["parameters"]
+    assert p["discretisation"]["dx"] == 0.0146 and p["output"]["fields"] == ["vtk", "npz"]
+    assert p["time"]["cfl"] == 0.12                          # defaults resolved
+    assert s["arch"]["precision"] == "f64" and s["counts"]["fluid"] == 200
+    assert {"advect", "neighbours", "stencils", "ppe", "project", "output"} == set(s["timings_s"])
+    assert s["started"] <= s["ended"] and s["checkpoint"]["step"] == 60
+
+
+def test_existing_run_is_not_overwritten(runs, tmp_path, capsys):
+    a = runs[0]
+    before = (a / "probes.csv").read_bytes()
+    assert run("--end-time", 0.01, "--out", a) == 2
+    err = capsys.readouterr().err
+    assert "already holds a run" in err and "--overwrite" in err and "--resume" in err
+    assert (a / "probes.csv").read_bytes() == before
+    (tmp_path / "notes.txt").write_text("mine")
+    assert run("--end-time", 0.002, "--out", tmp_path, "--no-video") == 0
+    assert run("--end-time", 0.002, "--out", tmp_path, "--no-video", "--overwrite") == 0
+    assert (tmp_path / "notes.txt").read_text() == "mine"     # only the run's files go
+
+
+def test_resume_refuses_another_scene_or_no_checkpoint(runs, tmp_path, capsys):
+    b = runs[1]
+    rc = cli.main(["run", DAM, *OPTS, "--set", "discretisation.dx=0.02", "--resume", str(b)])
+    assert rc == 2 and "discretisation.dx: 0.0146 -> 0.02" in capsys.readouterr().err
+    assert run("--resume", tmp_path) == 2
+    assert "no checkpoint there" in capsys.readouterr().err
+
+
+def test_unwritable_run_folder(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert run("--end-time", 0.002, "--out", blocker / "run") == 2
+    assert "cannot write the run folder" in capsys.readouterr().err
+
+
+def test_full_disk_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    import errno
+    real, calls = np.savez, []
+
+    def savez(f, *a, **k):       # the second checkpoint finds the disk full, half-way through
+        calls.append(1)
+        if len(calls) == 2:
+            f.write(b"partial")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(f, *a, **k)
+
+    monkeypatch.setattr(checkpoint.np, "savez", savez)
+    rc = run("--end-time", 0.05, "--out", tmp_path, "--no-video")
+    assert rc == 1
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "failed" and "No space left on device" in s["message"]
+    assert "last checkpoint (t = 0.01000 s, step 10) is intact" in s["message"]
+    ck = checkpoint.load(tmp_path)
+    assert ck["meta"]["step"] == 10 and not (tmp_path / "checkpoint.npz.part").exists()
+    assert len(read_probes(tmp_path / "probes.csv")["t"]) > 0
