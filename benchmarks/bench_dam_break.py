@@ -1,7 +1,10 @@
-"""Speed of the 2D dam break at the paper's resolution: wall time per step, per simulated
+"""Speed of the dam break at the paper's resolution: wall time per step, per simulated
 second, particle-steps per second, and the share of each phase.
 
-    python benchmarks/bench_dam_break.py [--steps 200] [--set key=value ...] [--arch cpu]
+    python benchmarks/bench_dam_break.py [--scene dam_break_2d] [--steps 200] [--set k=v ...]
+                                         [--arch cpu]
+
+``--scene dam_break_3d_obstacle`` (scenes/NAME.yaml, or a path) measures the 3D case.
 
 The first steps (JIT) are excluded.  Output is not part of a run's time (no frames here).
 """
@@ -15,6 +18,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", default="dam_break_2d")
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--arch", default="cpu")
@@ -24,9 +28,14 @@ def main():
     b = backend.init(a.arch, "f64", announce=None)
     from taichi_fpm.scene import load_scene
     from taichi_fpm.simulation import Simulation
-    sc = load_scene(os.path.join(ROOT, "scenes", "dam_break_2d.yaml"), a.set)
+    path = a.scene if a.scene.endswith((".yaml", ".yml")) else \
+        os.path.join(ROOT, "scenes", a.scene + ".yaml")
+    sc = load_scene(path, a.set)
+    t_build = time.perf_counter()
     sim = Simulation(sc, log=lambda *m: None)
-    for _ in range(a.warmup):
+    sim.step()
+    t_build = time.perf_counter() - t_build
+    for _ in range(a.warmup - 1):
         sim.step()
     for k in sim.timings:
         sim.timings[k] = 0.0
@@ -37,6 +46,7 @@ def main():
     n = sim.f.n[None]
     c = sim.counts()
     print(f"{b.describe()}, {os.cpu_count()} cores; {c['fluid']} fluid / {n} particles")
+    print(f"set-up and first step (JIT, cached or not) {t_build:.1f} s")
     print(f"steps {a.warmup}..{a.warmup + a.steps} (t = {sim_t0:.3f}..{sim.t:.3f} s)")
     print(f"  wall time per step         {1e3 * wall / a.steps:8.1f} ms")
     print(f"  wall s per simulated s     {wall / (sim.t - sim_t0):8.1f}")

@@ -42,6 +42,9 @@ def _try_init(ti, arch, fp, cache_dir, fallback: bool):
                   log_level=ti.WARN, random_seed=0)
     if cache_dir:
         kwargs["offline_cache_file_path"] = cache_dir
+    threads = os.environ.get("TAICHI_FPM_THREADS", "")
+    if threads.isdigit() and int(threads) > 0:   # parallel runs share the cores (sweep)
+        kwargs["cpu_max_num_threads"] = int(threads)
     ti.init(enable_fallback=fallback, **kwargs)
     return str(ti.lang.impl.current_cfg().arch).split(".")[-1]
 

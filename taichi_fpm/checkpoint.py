@@ -1,7 +1,7 @@
 """Checkpoints: the full state of a run in one ``.npz``, enough to continue it bitwise.
 
 A checkpoint holds the particle struct in its current order (positions, velocities, pressures
-- the warm start of the next solve -, normals, kinds, ids, anchors), the clock (t, step, the
+- the warm start of the next solve -, normals, kinds, ids, anchors, bodies), the clock (t, step, the
 next dt), the counters, and the runner's own position in its outputs (JSON).  Everything else
 (neighbour lists, stencils, surface flags) is rebuilt by the next step.  Writes go to a
 temporary file that is renamed over the old checkpoint, so a failed write (a full disk) never
@@ -17,7 +17,7 @@ import numpy as np
 
 FORMAT = 1
 NAME = "checkpoint.npz"
-STATE_KEYS = ("x", "v", "p", "normal", "kind", "id", "anchor")
+STATE_KEYS = ("x", "v", "p", "normal", "kind", "id", "anchor", "body")
 
 
 class CheckpointError(RuntimeError):
@@ -74,7 +74,8 @@ def restore(sim, ck: dict) -> None:
         raise CheckpointError(f"the checkpoint has {n} particles in {meta['dimension']}D, the "
                               f"scene {sim.particles.n} in {sim.dim}D")
     load_state(sim.f, ck["x"], ck["kind"], normal=ck["normal"], v=ck["v"], p=ck["p"],
-               ids=ck["id"], anchor=ck["anchor"])
+               ids=ck["id"], anchor=ck["anchor"], body=ck["body"])
     sim.t, sim.step_count, sim.dt = float(meta["t"]), int(meta["step"]), float(meta["dt"])
     sim.escaped, sim.retries = int(meta["escaped"]), int(meta["retries"])
+    sim.bodies.start(sim.t)
     sim.timings.update(meta["timings"])

@@ -165,6 +165,22 @@ def cmd_validate(args) -> int:
     return rc
 
 
+# -- sweep --------------------------------------------------------------------------------------
+def cmd_sweep(args) -> int:
+    from .sweep import SweepError, run_sweep
+    swept = [s for s in args.set if ":" in s.split("=", 1)[-1] or "," in s.split("=", 1)[-1]]
+    if not swept:
+        _err("sweep: give one --set KEY=A:B:N (or KEY=V1,V2,...) to sweep")
+        return 2
+    fixed = [s for s in args.set if s is not swept[0]]
+    try:
+        return run_sweep(args.scene, swept[0], fixed, args.out, args.jobs, args.end_time,
+                         args.video, args.overwrite, args.arch)
+    except SweepError as e:
+        _err(str(e))
+        return 2
+
+
 # -- main ---------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-fpm", description="Finite Pointset Method "
@@ -206,6 +222,19 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("case", help="dam_break_2d (scenes/dam_break_2d.yaml) or a scene file")
     run_opts(p)
     p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("sweep", help="run a scene for each value of one key, in parallel")
+    p.add_argument("scene", help="scene YAML file")
+    p.add_argument("--set", action="append", metavar="KEY=A:B:N", required=True,
+                   help="the first --set with A:B:N (N values from A to B) or V1,V2,... is "
+                        "swept; further ones are fixed overrides")
+    p.add_argument("--jobs", type=int, default=2, help="runs at a time (default 2)")
+    p.add_argument("--out", metavar="DIR", help="sweep folder (default renders/<name>_sweep)")
+    p.add_argument("--end-time", type=float, metavar="T", help="simulated end time, s")
+    p.add_argument("--arch", choices=ARCHES, default="cpu")
+    p.add_argument("--video", action="store_true", help="write each run's MP4")
+    p.add_argument("--overwrite", action="store_true", help="replace earlier runs")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("scene-docs", help="print the scene-file key reference (markdown)")
     p.add_argument("--write", metavar="FILE", help="replace the table after the line "

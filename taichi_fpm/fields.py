@@ -36,8 +36,9 @@ class Fields:
         self.vec = vec
         # Persistent per-particle state: reordered as one struct by the neighbour search.
         # anchor: for a dummy, the id of the wall particle it backs (-1 otherwise)
+        # body: the solid a wall or dummy belongs to (0 container, b obstacle b; -1 fluid)
         self.Particle = ti.types.struct(x=vec, v=vec, p=float, normal=vec, kind=ti.i32,
-                                        id=ti.i32, anchor=ti.i32)
+                                        id=ti.i32, anchor=ti.i32, body=ti.i32)
         self.index_of = ti.field(ti.i32, shape=capacity)  # id -> current (cell-order) index
         self.state = self.Particle.field(shape=capacity)
         self.scratch = self.Particle.field(shape=capacity)
@@ -86,8 +87,6 @@ class Fields:
         self.grad_n = ti.Vector.field(dim, float, shape=capacity)    # its gradient (shifting)
         self.surface = ti.field(ti.i32, shape=capacity)              # free surface / dry wall
         self.shift = ti.Vector.field(dim, float, shape=capacity)     # shifting displacement
-        self.wall_u = ti.Vector.field(dim, float, shape=())          # prescribed wall motion
-        self.wall_a = ti.Vector.field(dim, float, shape=())
         self.diag = ti.field(float, shape=32)                        # per-step diagnostics
 
         # Analytic geometry (penetration guard): container box and obstacle boxes
@@ -95,6 +94,11 @@ class Fields:
         self.box_lo = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
         self.box_hi = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
         self.n_obstacles = ti.field(ti.i32, shape=())
+        # Prescribed rigid motion of each solid (motion.py): velocity and acceleration at the
+        # new time level, and the displacement of this step
+        self.body_u = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.body_a = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.body_step = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
         self.open_top = ti.field(ti.i32, shape=())
 
     def set_parameters(self, h0: float, weight: str, mode: str):
@@ -126,7 +130,8 @@ def _f64_ok() -> bool:
         return True
 
 
-def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None, anchor=None):
+def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None, anchor=None,
+               body=None):
     """Copy a particle cloud (numpy arrays) into the fields; ids default to 0..n-1."""
     import numpy as np
     n = len(x)
@@ -144,6 +149,8 @@ def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None, anchor
     f.state.id.from_numpy(pad(np.asarray(ids, np.int32), ()))
     anchor = np.full(n, -1) if anchor is None else anchor
     f.state.anchor.from_numpy(pad(np.asarray(anchor, np.int32), ()))
+    body = np.where(np.asarray(kind) == FLUID, -1, 0) if body is None else body
+    f.state.body.from_numpy(pad(np.asarray(body, np.int32), ()))
     f.index_of.from_numpy(pad(np.argsort(ids).astype(np.int32), ()))
     f.n[None] = n
 
@@ -151,7 +158,8 @@ def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None, anchor
 def read_state(f: Fields) -> dict:
     """Particle state as numpy arrays (first n entries), in the current (cell) order."""
     n = f.n[None]
-    return {k: getattr(f.state, k).to_numpy()[:n] for k in ("x", "v", "p", "normal", "kind", "id", "anchor")}
+    return {k: getattr(f.state, k).to_numpy()[:n]
+            for k in ("x", "v", "p", "normal", "kind", "id", "anchor", "body")}
 
 
 def _is_f64() -> bool:

@@ -34,6 +34,7 @@ class Particles:
     normal: np.ndarray   # (N, dim) outward unit normal for walls, 0 elsewhere
     removed_in_obstacles: int = 0
     anchor: np.ndarray = None  # (N,) for a dummy, the index of the wall particle it backs; -1
+    body: np.ndarray = None    # (N,) solid of a wall or dummy: 0 container, b obstacle b; -1
 
 
     @property
@@ -76,6 +77,19 @@ class Geometry:
             d = np.minimum(d, self.box_distance(x, lo, hi))
         return d
 
+    def body_of(self, x: np.ndarray, dx: float) -> np.ndarray:
+        """The solid each wall or dummy point belongs to: 0 the container, b obstacle b (the
+        nearest surface; an obstacle wins within dx/4 of it, so the points under and on the
+        edges of an obstacle standing on the floor move with the obstacle)."""
+        body = np.zeros(len(x), np.int64)
+        best = np.abs(self.container_distance(x))
+        for b, (lo, hi) in enumerate(self.obstacles, start=1):
+            d = self.box_distance(x, lo, hi)
+            mine = (d < 0.25 * dx) | (np.abs(d) < best)
+            body[mine] = b
+            best = np.where(mine, np.abs(d), best)
+        return body
+
     def solid_faces(self):
         """(origin, extent vectors, normal) of every face that bounds the fluid domain."""
         faces = []
@@ -107,6 +121,22 @@ def _lattice(lo, hi, dx):
         step = (b - a) / n
         axes.append(a + (np.arange(n) + 0.5) * step)
     return np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+
+
+def _block(b, dx) -> np.ndarray:
+    """A fluid block's lattice; with a surface amplitude a, filled up to upper + |a| on the
+    same spacing and cut at y = upper + a cos(pi x'/L)."""
+    lo, hi = np.array(b.lower, float), np.array(b.upper, float)
+    a = getattr(b, "surface_amplitude", 0.0)
+    if a == 0.0:
+        return _lattice(lo, hi, dx)
+    n = max(int(round((hi[-1] - lo[-1]) / dx)), 1)
+    step = (hi[-1] - lo[-1]) / n
+    top = hi.copy()
+    top[-1] += math.ceil(abs(a) / step) * step
+    x = _lattice(lo, top, dx)
+    eta = hi[-1] + a * np.cos(np.pi * (x[:, 0] - lo[0]) / (hi[0] - lo[0]))
+    return x[x[:, -1] < eta]
 
 
 def _face_points(origin, spans, dx, dim):
@@ -149,8 +179,7 @@ def build_particles(scene: Scene) -> Particles:
     tol = 1e-6 * dx
 
     # Fluid: lattices, minus what lies inside (or within half a spacing of) an obstacle.
-    fluid = np.concatenate([_lattice(np.array(b.lower), np.array(b.upper), dx)
-                            for b in scene.fluid_blocks])
+    fluid = np.concatenate([_block(b, dx) for b in scene.fluid_blocks])
     keep = np.ones(len(fluid), bool)
     for lo, hi in geo.obstacles:
         keep &= Geometry.box_distance(fluid, lo, hi) > 0.5 * dx - tol
@@ -213,8 +242,10 @@ def build_particles(scene: Scene) -> Particles:
     normal[len(fluid):len(fluid) + len(pts)] = nrms
     anchor = np.full(len(x), -1, np.int64)
     anchor[len(fluid) + len(pts):] = len(fluid) + nearest(dummies, pts)
+    body = np.full(len(x), -1, np.int64)
+    body[len(fluid):] = geo.body_of(x[len(fluid):], dx)
     return Particles(x=x, kind=kind, normal=normal, removed_in_obstacles=removed,
-                     anchor=anchor)
+                     anchor=anchor, body=body)
 
 
 def nearest(points: np.ndarray, targets: np.ndarray, chunk: int = 2048) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""Probes over particle arrays: connected body of water, front position, residual height, CSV log.
+"""Probes over particle arrays: connected body of water, front position, residual height,
+wave gauge, run-up, CSV log.
 
 Pure numpy (no Taichi, no scipy); the functions take host copies of the particle arrays:
 
@@ -35,6 +36,8 @@ __all__ = [
     "connected_fluid",
     "front_position",
     "residual_height",
+    "wave_gauge",
+    "runup",
     "ProbeWriter",
     "read_probes",
 ]
@@ -195,6 +198,102 @@ def residual_height(x: np.ndarray, mask: np.ndarray | None, dx: float, wall_x: f
     if not sel.any():
         return float("nan")
     return float(x[sel, up].max() - floor)
+
+
+# -- free-surface gauges (particle *tops*: centre + dx/2) --------------------------------------
+def _gauge_select(x: np.ndarray, axis, centre, half_width: float) -> np.ndarray:
+    axes = (axis,) if np.ndim(axis) == 0 else tuple(axis)
+    c = np.atleast_1d(np.asarray(centre, dtype=np.float64))
+    if c.size != len(axes):
+        raise ValueError(f"gauge position {centre} does not match axis {axis}")
+    sel = np.ones(len(x), dtype=bool)
+    for a, ca in zip(axes, c):
+        sel &= np.abs(x[:, int(a)] - ca) <= half_width * (1.0 + 1e-9)
+    return sel
+
+
+def wave_gauge(x: np.ndarray, fluid: np.ndarray | None, x_gauge, dx: float, axis=0,
+               vertical: int = -1, floor: float = 0.0, half_width: float | None = None,
+               min_neighbours: int = 3, radius: float = 2.0) -> float:
+    """Free-surface elevation above ``floor`` at horizontal position ``x_gauge`` (NaN if none).
+
+    The highest particle *top* (centre + dx/2 along ``vertical``, default the last axis) among
+    the particles of the connected body of water (``connected_fluid``; a lone droplet or pair
+    above the surface is not the surface) whose coordinate along ``axis`` lies within
+    ``half_width`` of ``x_gauge`` (default 0.75 dx: a band 1.5 dx wide, which always holds one
+    or two lattice columns). In 3D a scalar ``x_gauge`` is a gauge line across the width (the
+    maximum over it); pass ``axis=(0, 1)`` and ``x_gauge=(gx, gy)`` for a point gauge (a
+    square of side 2 half_width). ``fluid`` is the fluid mask over ``x`` (None: all fluid).
+
+    Convention: on a fluid lattice built half a spacing in from the faces (geometry.py:
+    centres at floor + dx/2, ..., h - dx/2), still water of depth h reads exactly h; in
+    general the reading is within about dx/2 of the surface (particle tops), plus slope *
+    half_width on a sloped surface (the band's highest particle is on its up-slope side).
+    Unlike ``residual_height`` (particle centres), this adds the dx/2.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if half_width is None:
+        half_width = 0.75 * dx
+    body = connected_fluid(x, dx, min_neighbours, radius, mask=fluid)
+    sel = body & _gauge_select(x, axis, x_gauge, half_width)
+    if not sel.any():
+        return float("nan")
+    return float(x[sel, vertical].max() + 0.5 * dx - floor)
+
+
+def runup(x: np.ndarray, fluid: np.ndarray | None, wall_x: float, dx: float, side: int = +1,
+          band: float | None = None, axis: int = 0, vertical: int = -1, floor: float = 0.0,
+          min_neighbours: int = 3, radius: float = 2.0) -> float:
+    """Highest elevation above ``floor`` reached by the connected water at the wall ``wall_x``.
+
+    ``wall_x`` is the wall's face; ``side=+1``: the wall bounds the water on its +``axis`` side
+    (the solitary wave's right-hand wall, water at x < wall_x); ``side=-1``: a left-hand wall.
+    The particles considered are those of the connected body of water (``connected_fluid``)
+    with centres within ``band`` (default 1.5 dx) of the wall face on the water side (or past
+    it); the result is their highest top, centre + dx/2 (NaN if there are none). For the
+    run-up R of a wave on still water of depth d, R = runup(...) - d. A single-file sheet of
+    water climbing the wall loses its tip particle to the connectivity test (see
+    ``connected_fluid``), so such a sheet reads about one spacing short.
+    """
+    if side not in (1, -1):
+        raise ValueError(f"side must be +1 or -1, got {side}")
+    if band is None:
+        band = 1.5 * dx
+    x = np.asarray(x, dtype=np.float64)
+    body = connected_fluid(x, dx, min_neighbours, radius, mask=fluid)
+    s = side * (wall_x - x[:, axis])            # distance from the wall into the water
+    sel = body & (s <= band * (1.0 + 1e-9)) & (s >= -band)
+    if not sel.any():
+        return float("nan")
+    return float(x[sel, vertical].max() + 0.5 * dx - floor)
+
+
+# -- pressure at a point -----------------------------------------------------------------------
+def pressure_at(x: np.ndarray, p: np.ndarray, mask: np.ndarray | None, point, h0: float,
+                min_points: int = 12) -> float:
+    """Pressure at ``point`` by a moving-least-squares fit (complete quadratic, Gaussian weight
+    of support h0, as the solver's stencils) to the particles of ``mask`` within h0 of it;
+    a linear fit where fewer than ``min_points`` are there, NaN where fewer than dim + 1.
+    Exact for pressures that are quadratic in space (hydrostatics), on a wall or inside."""
+    x = np.asarray(x, dtype=np.float64)
+    c = np.asarray(point, dtype=np.float64)
+    r = x - c
+    d2 = (r * r).sum(axis=1)
+    sel = d2 < h0 * h0
+    if mask is not None:
+        sel &= np.asarray(mask, bool)
+    sel &= np.isfinite(p)
+    dim = x.shape[1]
+    if sel.sum() < dim + 1:
+        return float("nan")
+    r, q = r[sel] / h0, np.asarray(p, np.float64)[sel]
+    w = np.exp(-9.0 * d2[sel] / (h0 * h0))
+    cols = [np.ones(len(r))] + [r[:, a] for a in range(dim)]
+    if len(r) >= min_points:
+        cols += [r[:, a] * r[:, b] for a in range(dim) for b in range(a, dim)]
+    A = np.stack(cols, axis=1) * np.sqrt(w)[:, None]
+    coef, *_ = np.linalg.lstsq(A, q * np.sqrt(w), rcond=None)
+    return float(coef[0])
 
 
 # -- CSV probe log -----------------------------------------------------------------------------

@@ -34,10 +34,11 @@ class Projection:
     # -- analytic walls ---------------------------------------------------------------------
     @ti.func
     def wall_distance(self, x):
-        """Signed distance to the nearest wall (positive in the fluid) and the unit normal
-        pointing into the fluid there."""
+        """Signed distance to the nearest wall (positive in the fluid), the unit normal
+        pointing into the fluid there, and the solid it belongs to (0 container, b obstacle)."""
         lo, hi = self.f.box_lo[0], self.f.box_hi[0]
         d = 1e30
+        body = 0
         n = ti.Vector.zero(float, self.dim)
         for a in ti.static(range(self.dim)):
             if x[a] - lo[a] < d:
@@ -67,7 +68,8 @@ class Projection:
             if db < d:
                 d = db
                 n = nb
-        return d, n
+                body = b
+        return d, n, body
 
     # -- Eq. 3 and the penetration guard -----------------------------------------------------
     @ti.func
@@ -76,14 +78,25 @@ class Projection:
         after the other) and drop v's component into those walls."""
         hit = 0
         for _ in ti.static(range(self.dim)):
-            d, n = self.wall_distance(x)
+            d, n, b = self.wall_distance(x)
             if d < guard:
                 x += (guard - d) * n
-                vn = (v - self.f.wall_u[None]).dot(n)
+                vn = (v - self.f.body_u[b]).dot(n)
                 if vn < 0.0:
                     v -= vn * n
                 hit = 1
         return x, v, hit
+
+    @ti.kernel
+    def move_walls(self):
+        """Prescribed motion: every wall and dummy particle moves with its solid by this step's
+        displacement and takes its velocity (the walls at t^{n+1}, before the fluid moves)."""
+        for i in range(self.f.n[None]):
+            k = self.f.state[i].kind
+            if k == WALL or k == DUMMY:
+                b = self.f.state[i].body
+                self.f.state[i].x += self.f.body_step[b]
+                self.f.state[i].v = self.f.body_u[b]
 
     @ti.kernel
     def advect(self, dt: float, guard: float):
@@ -121,7 +134,9 @@ class Projection:
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == WALL:
                 n = self.f.state[i].normal
-                un = n.dot(self.f.wall_u[None] + dt * (f - self.f.wall_a[None]))
+                b = self.f.state[i].body
+                uw = self.f.body_u[b] + dt * (f - self.f.body_a[b])
+                un = n.dot(uw)
                 avg = ti.Vector.zero(float, self.dim)
                 ws = 0.0
                 for k in range(self.f.nnbr[i]):
@@ -130,7 +145,7 @@ class Projection:
                         w = pair_weight(self.f, i, j)
                         avg += w * self.f.u_tilde[j]
                         ws += w
-                ut = self.f.wall_u[None] + dt * (f - self.f.wall_a[None])
+                ut = uw
                 if ws > 0.0 and self.slip[None]:
                     avg /= ws
                     ut = avg - avg.dot(n) * n + un * n
@@ -176,7 +191,7 @@ class Projection:
             elif kind == WALL:
                 if self.f.active[i] and extrapolate:
                     row = ROW_EXTRAPOLATED
-                    acc = f - self.f.wall_a[None]
+                    acc = f - self.f.body_a[self.f.state[i].body]
                     ws = 0.0
                     for k in range(self.f.nnbr[i]):
                         j = self.f.nbr[i, k]
@@ -188,7 +203,7 @@ class Projection:
                         rhs /= ws
                 elif self.f.active[i] and self.f.stencil[i] != STENCIL_NONE:
                     row = ROW_NEUMANN
-                    rhs = rho * self.f.state[i].normal.dot(f - self.f.wall_a[None])
+                    rhs = rho * self.f.state[i].normal.dot(f - self.f.body_a[self.f.state[i].body])
                 else:
                     self.f.diag[D_DRY] += 1.0
             self.f.row[i] = row
@@ -230,7 +245,7 @@ class Projection:
                 else:
                     ti.atomic_max(self.f.diag[D_UMAX], speed)
             elif kind == WALL:
-                self.f.state[i].v = self.f.wall_u[None]
+                self.f.state[i].v = self.f.body_u[self.f.state[i].body]
 
     # -- particle shifting (METHOD.md §4) ---------------------------------------------------
     @ti.kernel
@@ -276,7 +291,7 @@ class Projection:
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
                 x = self.f.state[i].x + self.f.shift[i]
-                d, n = self.wall_distance(x)
+                d, n, b = self.wall_distance(x)
                 if d >= guard:   # never shift a particle through the wall guard
                     self.f.state[i].x = x
                     self.f.state[i].v = self.f.u_tilde[i]

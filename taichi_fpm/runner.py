@@ -39,15 +39,16 @@ from pathlib import Path
 import numpy as np
 
 from . import backend, checkpoint, metadata
-from .fields import ESCAPED, FLUID
-from .probes import ProbeWriter, front_position, residual_height
+from .fields import ESCAPED, FLUID, WALL
+from .probes import (ProbeWriter, connected_fluid, front_position, pressure_at, residual_height,
+                     runup, wave_gauge)
 from .scene import Scene
 
 #: return codes of :func:`run` (and of the CLI)
 OK, FAILED, BAD_INPUT, INTERRUPTED = 0, 1, 2, 130
 FIELDS_DIR, FIELDS_INDEX, FAILURE_FILE = "fields", "fields.pvd", "failure.vtu"
 
-PROBE_NAMES = ("front", "residual_height", "max_speed", "surface_level")
+PROBE_NAMES = ("front", "residual_height", "max_speed", "surface_level", "centroid_x")
 OUTPUT_FILES = ("log.txt", "steps.jsonl", "probes.csv", "animation.mp4", "final_state.npz",
                 "summary.json")
 
@@ -110,20 +111,44 @@ def make_frame(scene: Scene):
                    particle_diameter=scene.discretisation.dx)
 
 
-def probe_values(scene: Scene, state: dict) -> dict:
-    """The probe row of one state (positions of particle centres, m)."""
+def probe_names(scene: Scene) -> list[str]:
+    """The probe columns of a scene: the standard ones, then its gauges, run-up, pressures."""
+    o = scene.output
+    return (list(PROBE_NAMES) + [f"gauge_{g:g}" for g in o.gauges] + (["runup"] if o.runup else [])
+            + [f"p_{k}" for k in range(len(o.pressure_points))])
+
+
+def probe_values(scene: Scene, state: dict, shift=None) -> dict:
+    """The probe row of one state (positions of particle centres, m).  ``shift``: the tank's
+    displacement now (gauges, run-up wall and pressure points move with the tank)."""
     x, kind = state["x"], state["kind"]
     fluid = kind == FLUID
     dx = scene.discretisation.dx
-    lo = scene.container.lower
+    shift = np.zeros(scene.dimension) if shift is None else np.asarray(shift, float)
+    lo = np.asarray(scene.container.lower) + shift
     speed = np.linalg.norm(state["v"][fluid], axis=1) if fluid.any() else np.zeros(0)
     surf = fluid & (state["surface"] != 0)
-    return {
+    row = {
         "front": front_position(x, fluid, dx, axis=0),
         "residual_height": residual_height(x, fluid, dx, wall_x=lo[0], floor=lo[-1]),
         "max_speed": float(np.nanmax(speed)) if speed.size else float("nan"),
         "surface_level": float(x[surf, -1].mean()) if surf.any() else float("nan"),
+        # the fluid's centre of mass along x in the tank's frame (sloshing: its period)
+        "centroid_x": float(x[fluid, 0].mean() - shift[0]) if fluid.any() else float("nan"),
     }
+    o = scene.output
+    if o.gauges or o.runup:
+        body = connected_fluid(x, dx, mask=fluid)     # once for all gauges
+        for g in o.gauges:
+            row[f"gauge_{g:g}"] = wave_gauge(x, body, g + shift[0], dx, floor=lo[-1],
+                                             min_neighbours=0)
+        if o.runup:
+            row["runup"] = runup(x, body, scene.container.upper[0] + shift[0], dx,
+                                 floor=lo[-1], min_neighbours=0)
+    wet = (kind == FLUID) | ((kind == WALL) & (state["surface"] == 0))
+    for k, pt in enumerate(o.pressure_points):
+        row[f"p_{k}"] = pressure_at(x, state["p"], wet, np.asarray(pt) + shift, scene.h0)
+    return row
 
 
 def _fmt_time(s: float) -> str:
@@ -273,7 +298,7 @@ class Outputs:
                 with open(out / name, "r+b") as f:
                     f.truncate(size)
         self.steps_f = open(out / "steps.jsonl", "a" if position else "w", encoding="utf-8")
-        self.probes = ProbeWriter(out / "probes.csv", PROBE_NAMES, append=bool(position))
+        self.probes = ProbeWriter(out / "probes.csv", probe_names(scene), append=bool(position))
         self.formats = set(o.fields)
         self.pvd = None
         if self.formats:
@@ -335,7 +360,7 @@ class Outputs:
         fluid = st["kind"] == FLUID
         pv = None
         if due_probe:
-            pv = probe_values(self.scene, st)
+            pv = probe_values(self.scene, st, sim.bodies.displacement(0, t))
             self.probes.write(t, pv)
             self.next_p = max(self.next_p + 1, int(math.floor((t + eps) / self.pperiod)) + 1)
         img = None
@@ -348,7 +373,7 @@ class Outputs:
                 self.writer.append(img)
             self._fields(st, t)
             self.n_frames += 1
-            pv = pv or probe_values(self.scene, st)
+            pv = pv or probe_values(self.scene, st, sim.bodies.displacement(0, t))
             step_txt = (f"step {info.step:6d}  dt {info.dt:.2e}  umax {info.umax:.3g}  "
                         f"ppe {info.ppe.iterations} it  surface {info.surface}"
                         if info is not None else "initial state")

@@ -64,6 +64,14 @@ class Box:
 
 
 @dataclass
+class FluidBlock(Box):
+    surface_amplitude: float = key(0.0, kind="float", unit="m",
+                                   doc="top surface y = upper + a cos(pi x'/L) across the block "
+                                       "(x' from its lower x, L its length): the first sloshing "
+                                       "mode, for free-oscillation tests; 0 = flat")
+
+
+@dataclass
 class Container(Box):
     open_top: bool = key(True, kind="bool", doc="no wall on the top face (the usual tank)")
 
@@ -172,6 +180,30 @@ class Solver:
 
 
 @dataclass
+class Motion:
+    moves: str = key(kind="str", doc="what moves: 'tank' (the container with every obstacle) or "
+                                     "'obstacle N' (N counts from 0 in the obstacles list)")
+    type: str = key(kind="str", choices=("piston_solitary", "sway", "table"),
+                    doc="piston_solitary: Goring's solitary-wave paddle (Eqs. 32-36); sway: "
+                        "A(t) sin(2 pi t/T + phase) with A ramped up linearly; table: a "
+                        "displacement time series from a CSV file")
+    axis: int = key(0, kind="int", nonneg=True, doc="direction of the motion (0 = x)")
+    height_ratio: float = key(None, kind="float", positive=True,
+                              doc="piston_solitary: wave height over depth, H/d")
+    depth: float = key(None, kind="float", positive=True, unit="m",
+                       doc="piston_solitary: still-water depth d")
+    amplitude: float = key(None, kind="float", unit="m", doc="sway: amplitude A_max")
+    period: float = key(None, kind="float", positive=True, unit="s", doc="sway: period T")
+    phase: float = key(0.0, kind="float", unit="rad", doc="sway: phase")
+    ramp_periods: float = key(2.0, kind="float", nonneg=True,
+                              doc="sway: periods over which the amplitude ramps up from 0")
+    start: float = key(0.0, kind="float", nonneg=True, unit="s",
+                       doc="piston_solitary: time the paddle starts")
+    file: str = key(None, kind="str", doc="table: CSV file (columns t, value; a header row), "
+                                          "relative to the scene file")
+
+
+@dataclass
 class Camera:
     position: tuple = key(None, kind="vector", unit="m",
                           doc="3D scenes: where the camera is; default: in front of the tank, to "
@@ -196,6 +228,15 @@ class Output:
     resolution: tuple = key((1280, 720), kind="vector", item="int", unit="px",
                             doc="frame size (width, height)")
     camera: Camera = key(Camera, kind="section", doc="the view of 3D frames (2D ignores it)")
+    gauges: list = key([], kind="list", item="float", unit="m",
+                       doc="wave gauges at these x (in the tank's frame): free-surface elevation "
+                           "of the connected water above the floor, probe columns gauge_<x>")
+    runup: bool = key(False, kind="bool",
+                      doc="run-up probe: the highest point of the connected water at the +x "
+                          "wall, above the floor (probe column runup)")
+    pressure_points: list = key([], kind="list", item="vector", unit="m",
+                                doc="points (in the tank's frame) where the pressure is probed "
+                                    "by an MLS fit, probe columns p_0, p_1, ...")
     fields: list = key([], kind="list", item="str", choices=("vtk", "npz"),
                        doc="per-frame particle data written every 1/fps: vtk (a .vtu per frame "
                            "and a .pvd index for ParaView), npz (compressed numpy)")
@@ -209,12 +250,15 @@ class Scene:
     name: str = key(kind="str", doc="run name; the run folder is renders/<name>")
     dimension: int = key(kind="int", choices=(2, 3), doc="2 or 3")
     container: Container = key(kind="section", doc="the tank: an axis-aligned box")
-    fluid_blocks: list = key(kind="list", item=Box, doc="boxes filled with fluid on a lattice")
+    fluid_blocks: list = key(kind="list", item=FluidBlock,
+                             doc="boxes filled with fluid on a lattice")
     discretisation: Discretisation = key(kind="section", doc="particles and stencils")
     gravity: tuple = key(None, kind="vector", unit="m/s^2",
                          doc="body force f; default (0, -9.81) in 2D, (0, 0, -9.81) in 3D")
     material: Material = key(Material, kind="section", doc="fluid properties")
     obstacles: list = key([], kind="list", item=Box, doc="solid boxes inside the tank")
+    motions: list = key([], kind="list", item=Motion,
+                        doc="prescribed rigid motions of the tank or of obstacles (paper §3.2-3.3)")
     free_surface: FreeSurface = key(FreeSurface, kind="section", doc="free-surface detection")
     shifting: Shifting = key(Shifting, kind="section", doc="particle shifting (METHOD.md §4)")
     time: Time = key(Time, kind="section", doc="time stepping")
@@ -326,6 +370,9 @@ def _value(v, src, path, meta, dim):
         item = meta["item"]
         if is_dataclass(item):
             v = [_section(item, x, src, f"{path}[{i}]", dim) for i, x in enumerate(v)]
+        elif item == "vector":
+            v = [_value(x, src, f"{path}[{i}]", dict(kind="vector", unit=meta.get("unit")), dim)
+                 for i, x in enumerate(v)]
         elif item == "str":
             v = [_value(x, src, f"{path}[{i}]", dict(kind="str", choices=meta["choices"]), dim)
                  for i, x in enumerate(v)]
@@ -431,6 +478,12 @@ def _check_consistency(s: Scene):
             raise SceneError(src, "container", f"spans more than {hi - lo} m along axis {i}")
     if not s.fluid_blocks:
         raise SceneError(src, "fluid_blocks", "expected at least one fluid block")
+    for i, m in enumerate(s.motions):
+        from .bodies import build_motion        # numpy only: no Taichi
+        try:
+            build_motion(m, s)
+        except (ValueError, OSError) as e:
+            raise SceneError(src, f"motions[{i}]", str(e)) from None
     cam = s.output.camera
     if cam.position is not None and cam.target is not None and \
             math.dist(cam.position, cam.target) == 0.0:
@@ -438,6 +491,9 @@ def _check_consistency(s: Scene):
     tol = 1e-9 * max(abs(v) for v in s.container.upper + s.container.lower) + 1e-12
     for i, b in enumerate(s.fluid_blocks):
         _check_box(src, f"fluid_blocks[{i}]", b)
+        if abs(b.surface_amplitude) >= b.upper[-1] - b.lower[-1]:
+            raise SceneError(src, f"fluid_blocks[{i}].surface_amplitude",
+                             "must be smaller than the block's height")
         if not s.container.contains(b, tol):
             raise SceneError(src, f"fluid_blocks[{i}]",
                              f"box {b.lower}..{b.upper} lies outside the container "
@@ -520,8 +576,8 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     ======================  ===========================  ================================
     field                   per particle                 2D f64, K = 54 (ratio 3)
     ======================  ===========================  ================================
-    state scratch backup    3 x ((3d + 1) F + 3 I)       3 x (56 + 12) = 204
-      (Particle: x v normal p, kind id anchor)
+    state scratch backup    3 x ((3d + 1) F + 4 I)       3 x (56 + 16) = 216
+      (Particle: x v normal p, kind id anchor body)
     index_of nnbr active    9 I                          36
     stencil n_usable row
     surface; cell_id perm
@@ -534,12 +590,12 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
       nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 2784 bytes; 3D f64 at ratio 3 (K = 189): 9972 bytes.  Plus, per
+    2D f64 at ratio 3: 2796 bytes; 3D f64 at ratio 3 (K = 189): 9984 bytes.  Plus, per
     particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`.
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
-    struct = (3 * d + 1) * F + 3 * I
+    struct = (3 * d + 1) * F + 4 * I
     return (3 * struct + 9 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
             + 8 * F + (3 * d + 1) * F)
 
@@ -731,15 +787,31 @@ def apply_override(data, text: str, source: str):
         raise SceneError(source, path, f"override value {_short(raw)} is {e.message}") from None
     if not isinstance(data, dict):
         raise SceneError(source, "", "expected a mapping at the top level")
-    node, parts = data, path.split(".")
-    for i, p in enumerate(parts[:-1]):
-        nxt = node.get(p)
-        if nxt is None:
-            nxt = node[p] = {}
-        if not isinstance(nxt, dict):
-            raise SceneError(source, ".".join(parts[:i + 1]), "is not a section")
-        node = nxt
-    node[parts[-1]] = value
+    # a.b[2].c: a name, optionally indexing into a list (fluid_blocks[0], motions[1])
+    steps = []
+    for part in path.split("."):
+        m = re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d{1,6}\])*)", part)
+        if not m:
+            raise SceneError(source, path, "an override key looks like a.b.c or a[0].b")
+        steps.append(m.group(1))
+        steps += [int(k) for k in re.findall(r"\[(\d+)\]", m.group(2))]
+    node, done = data, ""
+    for i, step in enumerate(steps):
+        last = i == len(steps) - 1
+        done = f"{done}[{step}]" if isinstance(step, int) else _join(done, step)
+        if isinstance(step, int):
+            if not isinstance(node, list) or step >= len(node):
+                raise SceneError(source, done, f"no such list entry "
+                                 f"({len(node) if isinstance(node, list) else 0} there)")
+        elif not isinstance(node, dict):
+            raise SceneError(source, done, "is not a section")
+        if last:
+            node[step] = value
+        else:
+            nxt = node[step] if isinstance(step, int) else node.get(step)
+            if nxt is None:
+                nxt = node[step] = {} if not isinstance(steps[i + 1], int) else []
+            node = nxt
     return data
 
 
@@ -755,7 +827,7 @@ def _doc_rows(cls, prefix, rows):
             _doc_rows(_cls(cls, f.name), name, rows)
             continue
         if f.default is not MISSING:
-            default = "(see text)" if f.default is None else repr(f.default)
+            default = "none" if f.default is None else repr(f.default)
         elif f.default_factory is not MISSING:
             default = repr(f.default_factory())
             if is_dataclass(f.default_factory()):
@@ -765,11 +837,12 @@ def _doc_rows(cls, prefix, rows):
         kind = meta["kind"]
         if meta.get("choices"):
             kind += ": " + " \\| ".join(str(c) for c in meta["choices"])
-        if kind == "list" and is_dataclass(meta["item"]):
-            kind = "list of boxes"
+        item = meta.get("item")
+        if kind == "list" and is_dataclass(item):
+            kind = "list of boxes" if issubclass(item, Box) else "list of sections"
         rows.append((name, kind, meta.get("unit", ""), default, meta["doc"]))
-        if kind == "list of boxes":
-            _doc_rows(meta["item"], name + "[]", rows)
+        if kind == "list of boxes" or kind == "list of sections":
+            _doc_rows(item, name + "[]", rows)
 
 
 def scene_docs() -> str:

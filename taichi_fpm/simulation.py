@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bicgstab import BiCGSTAB, SolveResult
+from .bodies import MovingBodies, scene_motions
 from .fields import (FLUID, WALL, Fields, backup_state, load_state,
                      read_state, restore_state)
 from .geometry import KIND_NAMES, Geometry, Particles, build_particles, dummy_layer_count
@@ -82,8 +83,10 @@ class Simulation:
             raise SimulationError("at most 8 obstacles are supported")
         cap = d.max_neighbours or default_capacity(self.dim, d.support_ratio)
         self.f = Fields(self.dim, P.n, cap)
-        load_state(self.f, P.x, P.kind, P.normal, anchor=P.anchor)
+        load_state(self.f, P.x, P.kind, P.normal, anchor=P.anchor, body=P.body)
         self._set_geometry()
+        self.bodies = MovingBodies(self.f, self.geometry, scene_motions(scene))
+        self.bodies.start(0.0)
         self.f.set_parameters(self.h0, d.weight, d.derivatives)
         # grid: the container with its dummy layers, plus headroom above an open top for
         # spray (a droplet leaving a run-up jet at 4 m/s rises 0.8 m); beyond it is an error
@@ -92,6 +95,9 @@ class Simulation:
         hi = self.geometry.hi + depth
         if s.container.open_top:
             hi[-1] += 3.0 * (self.geometry.hi - self.geometry.lo)[-1]
+        if self.bodies:       # and wherever the tank goes
+            dlo, dhi = self.bodies.extent(2.0 * s.time.end)
+            lo, hi = lo + dlo, hi + dhi
         self.cells = CellList(self.f, cells_for_box(lo, hi, self.h0))
         self.cells.set_grid(lo, hi, self.h0 * (1.0 + 1e-6))  # f32 rounding never below h0
         self.stencils = Stencils(self.f)
@@ -194,6 +200,9 @@ class Simulation:
         sc, f = self.scene, self.f
         clock = _time.perf_counter
         t0 = clock()
+        if self.bodies:       # walls first: the fluid is guarded against the walls at t + dt
+            self.bodies.update(self.t, self.t + dt)
+            self.proj.move_walls()
         self.proj.advect(dt, sc.discretisation.wall_guard * self.dx)
         t1 = clock()
         try:

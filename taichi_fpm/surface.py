@@ -95,6 +95,21 @@ class SurfaceDetector:
             surf = 1
         return s, g, surf, nfluid
 
+    @ti.func
+    def buried(self, i) -> ti.i32:
+        """Is wall particle i inside another solid (a floor point a moving piston has slid
+        over)?  Then it is no wall of the fluid: dry."""
+        x, own = self.f.state[i].x, self.f.state[i].body
+        tol = 0.05 * self.f.h0[None]
+        inside = 0
+        for b in range(1, self.f.n_obstacles[None] + 1):
+            if b != own:
+                q = ti.abs(x - 0.5 * (self.f.box_lo[b] + self.f.box_hi[b])) \
+                    - 0.5 * (self.f.box_hi[b] - self.f.box_lo[b])
+                if q.max() < -tol:
+                    inside = 1
+        return inside
+
     @ti.kernel
     def _walls(self):
         """Wet/dry walls: the surface test over all neighbours, and enough fluid nearby."""
@@ -102,7 +117,7 @@ class SurfaceDetector:
             kind = self.f.state[i].kind
             if kind == WALL:
                 s, g, surf, nfluid = self.sums(i, False)
-                if nfluid < self.min_wet[None]:
+                if nfluid < self.min_wet[None] or self.buried(i):
                     surf = 1
                 self.f.surface[i] = surf
                 self.f.active[i] = 1 - surf

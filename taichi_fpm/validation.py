@@ -444,3 +444,48 @@ def plot_dam_break(t, front, height, L: float, g: float = 9.81, path="dam_break.
         os.makedirs(parent, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path
+
+
+def _figure(size):
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("plots need matplotlib (pip install 'taichi-fpm[plots]')") from exc
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path, dpi):
+    fig.tight_layout()
+    path = os.fspath(path)
+    parent = os.path.dirname(path)
+    if parent:
+        os.makedirs(parent, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def plot_runup(e, R_over_d, path="runup.png", *, label: str = "FPM", title: str | None = None,
+               dpi: int = 120):
+    """R/d against H/d: simulated runs, Chan & Street (1970) experiments and SUMMAC model, and
+    the Su & Mirie (1980) curve.  Needs matplotlib."""
+    fig = _figure((6.0, 4.5))
+    ax = fig.subplots()
+    k, ce, cr = load_chan_street()
+    ax.plot(ce[k == "exp"], cr[k == "exp"], "o", mfc="none", color="k",
+            label="Chan & Street (1970), experiment")
+    if (k == "summac").any():
+        ax.plot(ce[k == "summac"], cr[k == "summac"], "^", mfc="none", color="0.4",
+                label="Chan & Street (1970), SUMMAC")
+    es = np.linspace(0.0, 0.65, 100)
+    ax.plot(es, su_mirie_runup(es), "--", color="0.3", label="Su & Mirie (1980)")
+    ax.plot(e, R_over_d, "s-", color="C3", label=label)
+    ax.set_xlabel("H/d")
+    ax.set_ylabel("R/d (maximum run-up on the wall)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=9)
+    if title:
+        ax.set_title(title)
+    return _save(fig, path, dpi)

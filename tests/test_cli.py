@@ -90,7 +90,8 @@ def test_run_writes_the_run_folder(tank_run):
     assert {"dt", "ppe_iterations", "umax"} <= set(steps[0])
 
     pr = read_probes(out / "probes.csv")
-    assert set(pr) == {"t", "front", "residual_height", "max_speed", "surface_level"}
+    assert set(pr) == {"t", "front", "residual_height", "max_speed", "surface_level",
+                       "centroid_x"}
     # probes every 1/300 s (output.probe_fps), at the first step past each (dt = 1 ms)
     k = np.arange(16) / 300.0
     assert len(pr["t"]) == 16

@@ -624,11 +624,11 @@ def test_bytes_per_particle_matches_the_fields():
 def test_memory_estimate_of_the_base_scene():
     s = load_scene(BASE_FILE)
     n, k = estimate_particles(s), scene_mod.default_capacity(2, 3.0)
-    assert k == 54 and bytes_per_particle(2, k, "f64") == 2784
-    assert bytes_per_particle(3, 189, "f64") == 9972
-    assert n * 2784 < estimate_memory(s) < n * 2784 * 1.1
+    assert k == 54 and bytes_per_particle(2, k, "f64") == 2796
+    assert bytes_per_particle(3, 189, "f64") == 9984
+    assert n * 2796 < estimate_memory(s) < n * 2796 * 1.1
     s.precision = "f32"
-    assert estimate_memory(s) < 0.6 * n * 2784
+    assert estimate_memory(s) < 0.6 * n * 2796
     s.discretisation.max_neighbours = 200  # an explicit capacity replaces the estimate
     assert estimate_memory(s) > n * bytes_per_particle(2, 200, "f32")
 
@@ -652,7 +652,7 @@ def test_scene_that_does_not_fit_is_refused_with_the_estimate(monkeypatch, tmp_p
     assert msg.startswith(f"{BASE_FILE}: discretisation.dx: asks for about {n:,} particles "
                           f"needing about {need / 2**20:,.1f} MiB"), msg
     assert f"this machine has {avail / 2**20:,.1f} MiB available" in msg, msg
-    assert "2,784 bytes each" in msg
+    assert "2,796 bytes each" in msg
 
 
 def test_large_3d_scene_refused_before_allocation(monkeypatch, tmp_path):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from taichi_fpm.probes import (ProbeWriter, connected_fluid, front_position, neighbour_counts,
-                               read_probes, residual_height)
+                               read_probes, residual_height, runup, wave_gauge)
 
 DX = 0.0027
 
@@ -164,3 +164,117 @@ def test_probe_writer_append_and_truncated_line(tmp_path):
     assert read_probes(path)["b"].tolist() == [3.0]
     with pytest.raises(ValueError):
         ProbeWriter(tmp_path / "q.csv", ["t"])
+
+
+# -- wave gauge and run-up (particle tops: centre + dx/2) ---------------------------------------
+def columns(xs, heights, dx=DX, floor=0.0):
+    """Fluid columns at centres xs, column i holding round(heights[i] / dx) particles from the
+    floor up (centres floor + dx/2, ...): its top (last centre + dx/2) is a multiple of dx."""
+    pts = []
+    for xc, h in zip(xs, heights):
+        n = int(round(h / dx))
+        pts.append(np.column_stack([np.full(n, xc), floor + dx / 2 + dx * np.arange(n)]))
+    return np.vstack(pts)
+
+
+def test_wave_gauge_flat_water_reads_depth():
+    h = 40 * DX
+    x = lattice((0.0, 0.0), (0.3, h))
+    fluid = np.ones(len(x), bool)
+    # on the lattice (centres dx/2 in from the faces) the top particle's top is exactly h
+    for g in (0.05, 0.05 + DX / 2, 0.1234, 0.3 - DX / 2):
+        assert wave_gauge(x, fluid, g, DX) == pytest.approx(h, abs=1e-12)
+    # floor offset, and None = all fluid
+    x2 = x + [0.0, 0.2]
+    assert wave_gauge(x2, None, 0.1, DX, floor=0.2) == pytest.approx(h, abs=1e-12)
+    # disordered particles: within dx/2 (+ the jitter)
+    rng = np.random.default_rng(0)
+    xj = x + rng.normal(0.0, 0.05 * DX, x.shape)
+    assert abs(wave_gauge(xj, fluid, 0.15, DX) - h) <= 0.5 * DX + 0.25 * DX
+
+
+def test_wave_gauge_sloped_surface():
+    slope = 0.1
+    xs = DX / 2 + DX * np.arange(110)
+    hs = 0.05 + slope * xs
+    x = columns(xs, hs)
+    for g in (0.06, 0.1, 0.2001, 0.25):
+        h = wave_gauge(x, None, g, DX)
+        # columns are rounded to whole particles (dx/2) and the band's highest column is on
+        # its up-slope side (slope * half_width, half_width = 0.75 dx)
+        assert abs(h - (0.05 + slope * g)) <= 0.5 * DX + slope * 0.75 * DX + 1e-12
+    # a wider band reads the up-slope edge
+    wide = wave_gauge(x, None, 0.1, DX, half_width=10 * DX)
+    assert wide == pytest.approx(wave_gauge(x, None, 0.1 + 10 * DX, DX, half_width=0.5 * DX))
+
+
+def test_wave_gauge_ignores_droplets_walls_and_reads_nan_when_empty():
+    h = 30 * DX
+    x = lattice((0.0, 0.0), (0.2, h))
+    g = x[100, 0]
+    ref = wave_gauge(x, None, g, DX)
+    drops = np.array([[g, h + 6 * DX],                           # lone droplet above the gauge
+                      [g + DX / 2, h + 12 * DX], [g - DX / 2, h + 12.5 * DX]])   # a pair
+    wall = np.column_stack([np.full(10, g), h + 20 * DX + DX * np.arange(10)])  # non-fluid
+    allx = np.vstack([x, drops, wall])
+    fluid = np.r_[np.ones(len(x) + len(drops), bool), np.zeros(len(wall), bool)]
+    assert wave_gauge(allx, fluid, g, DX) == ref
+    assert wave_gauge(allx, None, g, DX) > h + 20 * DX          # without the mask: the "wall"
+    assert math.isnan(wave_gauge(x, None, 0.5, DX))             # no water at the gauge
+    assert math.isnan(wave_gauge(x, np.zeros(len(x), bool), g, DX))
+    assert math.isnan(wave_gauge(np.zeros((0, 2)), None, 0.0, DX))
+    assert math.isnan(wave_gauge(drops, None, g, DX))           # only droplets
+
+
+def test_wave_gauge_3d_line_and_point():
+    h = 12 * DX
+    x = lattice((0.0, 0.0, 0.0), (30 * DX, 10 * DX, h))
+    # a bump in one corner raises the line gauge across the width but not a point elsewhere
+    bump = lattice((10 * DX, 0.0, h), (13 * DX, 3 * DX, h + 4 * DX))
+    x = np.vstack([x, bump])
+    g = 11.5 * DX
+    assert wave_gauge(x, None, g, DX) == pytest.approx(h + 4 * DX, abs=1e-12)
+    assert wave_gauge(x, None, (g, 8.5 * DX), DX, axis=(0, 1)) == pytest.approx(h, abs=1e-12)
+    assert wave_gauge(x, None, (g, 1.5 * DX), DX, axis=(0, 1)) == pytest.approx(h + 4 * DX,
+                                                                               abs=1e-12)
+    with pytest.raises(ValueError):
+        wave_gauge(x, None, (g, 1.0), DX, axis=0)
+
+
+def wedge(wall_x, depth, rise, length, side):
+    """Still water of ``depth`` rising linearly to depth + rise at a wall over ``length``."""
+    n = int(round(0.4 / DX))
+    d = DX / 2 + DX * np.arange(n)                 # distance of the column centre from the wall
+    hs = depth + rise * np.clip(1.0 - d / length, 0.0, None)
+    return columns(wall_x - side * d, hs)
+
+
+@pytest.mark.parametrize("side", [+1, -1])
+def test_runup_wedge_against_wall(side):
+    wall_x, depth, rise = 0.5, 0.15, 0.06
+    x = wedge(wall_x, depth, rise, 0.1, side)
+    top_col = np.round((depth + rise * (1 - DX / 2 / 0.1)) / DX) * DX   # column next to wall
+    r = runup(x, None, wall_x, DX, side=side)
+    assert r == pytest.approx(top_col, abs=1e-12)
+    assert abs(r - (depth + rise)) <= DX
+    # floor offset; relative run-up R = runup - depth
+    xf = x + [0.0, 0.3]
+    assert runup(xf, None, wall_x, DX, side=side, floor=0.3) == pytest.approx(r, abs=1e-12)
+    # a droplet splashed high against the wall is not the run-up; water far away ignored
+    drop = np.array([[wall_x - side * DX / 2, depth + rise + 10 * DX]])
+    assert runup(np.vstack([x, drop]), None, wall_x, DX, side=side) == r
+    # the wrong side / no water at the wall: NaN
+    assert math.isnan(runup(x, None, wall_x - side * 0.5, DX, side=-side))
+    assert math.isnan(runup(x, None, wall_x + side * 0.1, DX, side=side))
+    assert math.isnan(runup(x, np.zeros(len(x), bool), wall_x, DX, side=side))
+    with pytest.raises(ValueError):
+        runup(x, None, wall_x, DX, side=0)
+
+
+def test_runup_thin_sheet_reads_one_spacing_short():
+    """A single-file sheet climbing the wall loses its tip to the connectivity test."""
+    wall_x = 0.3
+    x = lattice((0.0, 0.0), (wall_x, 0.1))
+    sheet = np.column_stack([np.full(10, wall_x - DX / 2), 0.1 + DX / 2 + DX * np.arange(10)])
+    r = runup(np.vstack([x, sheet]), None, wall_x, DX)
+    assert r == pytest.approx(0.1 + 9 * DX, abs=1e-12)

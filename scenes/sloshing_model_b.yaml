@@ -1,0 +1,21 @@
+# Sloshing, model B (paper Sec. 3.3; METHOD.md Sec. 5): a 0.465 m x 0.30 m tank, water 0.249 m
+# deep (83 %, first-mode period 0.80 s by linear theory), swayed as x(t) = A(t) sin(2 pi t/T),
+# A ramped from 0 to 0.05 m over the first two periods, T = 1.0 s.  The pressure at point O on
+# the left wall, 0.235 m above the floor, is probe p_0.  ~19,500 fluid particles.
+name: sloshing_model_b
+dimension: 2
+container: {lower: [0.0, 0.0], upper: [0.465, 0.30], open_top: true}
+fluid_blocks:
+  - {lower: [0.0, 0.0], upper: [0.465, 0.249]}
+motions:
+  - {moves: tank, type: sway, amplitude: 0.05, period: 1.0, ramp_periods: 2}
+discretisation:
+  dx: 0.00244
+  support_ratio: 3.0
+  weight: gaussian
+  derivatives: diffuse
+time: {end: 10.0}
+output:
+  colour_by: pressure
+  pressure_points: [[0.0, 0.235]]
+  gauges: [0.01, 0.455]

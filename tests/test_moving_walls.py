@@ -1,0 +1,81 @@
+"""Moving walls (taichi_fpm.bodies, motion.py in the solver): a slowly swayed tank carries its
+water along, and a coarse solitary wave from the piston paddle runs up the far wall.
+
+The run-up regression uses a 1.0 m tank (the wave meets the wall sooner than in the paper's
+2.25 m one) at dx = 15 mm, 10 particles over the depth; its tolerance is stated below.
+"""
+import numpy as np
+import pytest
+
+from taichi_fpm.fields import FLUID, WALL
+from taichi_fpm.scene import SceneError, load_scene
+from taichi_fpm.simulation import Simulation
+from taichi_fpm.validation import su_mirie_runup
+
+
+def test_swayed_tank_carries_its_water():
+    # a = A (2 pi / T)^2 = 0.002 * 1.58 = 3 mm/s^2: the water must follow the tank rigidly
+    sc = load_scene("scenes/hydrostatic_tank.yaml",
+                    ["discretisation.dx=0.02", "motions=[{moves: tank, type: sway, amplitude: "
+                     "0.002, period: 5.0, ramp_periods: 1.0}]"])
+    sim = Simulation(sc, log=lambda m: None)
+    walls0 = sim.state()
+    w0 = walls0["x"][walls0["kind"] == WALL][np.argsort(walls0["id"][walls0["kind"] == WALL])]
+    for _ in range(500):
+        info = sim.step()
+    st = sim.state()
+    fl, wl = st["kind"] == FLUID, st["kind"] == WALL
+    u_tank = sim.bodies.kinematics(0, sim.t)[0]
+    d_tank = sim.bodies.displacement(0, sim.t)
+    assert abs(u_tank[0]) > 2e-4                     # the tank is moving
+    w = st["x"][wl][np.argsort(st["id"][wl])]
+    assert np.allclose(w - w0, d_tank, atol=1e-12)   # walls moved rigidly by D(t)
+    # The water's mean velocity is the tank's, up to the sloshing that the ramp's start (an
+    # acceleration step a0 = 2 A w / T_ramp = 1e-3 m/s^2) sets off: the surface swings about
+    # the tilt a0/g, moving the centre of mass by (a0/g) L^2/(12 h) = 6.8e-6 m at the first
+    # mode's w1 = 7.86 rad/s, i.e. up to 5.3e-5 m/s.  Bound: twice that.
+    mean = st["v"][fl].mean(axis=0)
+    assert abs(mean[0] - u_tank[0]) < 1.1e-4, (mean, u_tank)
+    assert abs(mean[1]) < 1e-5
+    # and the pressure stays hydrostatic to the tilt of the surface (a/g L / h ~ 0.1 %)
+    level = st["x"][fl, 1].max()
+    exact = 1000.0 * 9.81 * (level - st["x"][fl, 1])
+    assert np.sqrt(np.mean((st["p"][fl] - exact) ** 2)) < 0.01 * 1000.0 * 9.81 * level
+    assert info.ppe.converged and info.penetration == 0
+
+
+def test_solitary_wave_runs_up_the_wall(tmp_path):
+    from taichi_fpm import cli
+    from taichi_fpm.probes import read_probes
+    e = 0.3
+    rc = cli.main(["run", "scenes/solitary_wave.yaml", "--set", "discretisation.dx=0.015",
+                   "--set", "container.upper=[1.0, 0.45]",
+                   "--set", "fluid_blocks=[{lower: [0.0, 0.0], upper: [1.0, 0.15]}]",
+                   "--set", f"motions[0].height_ratio={e}", "--set", "output.gauges=[0.5]",
+                   "--end-time", "1.85", "--out", str(tmp_path), "--quiet", "--no-video"])
+    assert rc == 0
+    pr = read_probes(tmp_path / "probes.csv")
+    d = 0.15
+    R = (np.nanmax(pr["runup"]) - d) / d
+    crest = (np.nanmax(pr["gauge_0.5"]) - d) / (e * d)
+    # At 10 particles over the depth the wave loses some height on its way: measured here
+    # R/d = 0.589 (-11 % from Su & Mirie's 0.665) and a crest of 0.97 H (dx = 11.4 mm in the
+    # 2.25 m tank: R/d = 0.613, -8 %).  Bounds: 20 % for the run-up, 15 % for the crest (the
+    # gauge reads particle tops, +-dx/2 = +-17 % of H here).
+    assert abs(R / su_mirie_runup(e) - 1.0) < 0.20, R
+    assert abs(crest - 1.0) < 0.15, crest
+    t_peak = pr["t"][np.nanargmax(pr["runup"])]
+    assert 1.5 < t_peak < 1.8
+
+
+@pytest.mark.parametrize("motion, msg", [
+    ("{moves: tank, type: sway, period: 1.0}", "amplitude"),
+    ("{moves: obstacle 3, type: sway, amplitude: 0.01, period: 1.0}", "no obstacle 3"),
+    ("{moves: lid, type: sway, amplitude: 0.01, period: 1.0}", "'tank' or 'obstacle N'"),
+    ("{moves: tank, type: sway, amplitude: 0.01, period: 1.0, axis: 2}", "axis 2"),
+    ("{moves: tank, type: table, file: missing.csv}", "missing.csv"),
+])
+def test_bad_motions_are_refused(motion, msg):
+    with pytest.raises(SceneError, match=msg) as e:
+        load_scene("scenes/hydrostatic_tank.yaml", [f"motions=[{motion}]"])
+    assert "motions[0]" in str(e.value)

@@ -1,0 +1,65 @@
+"""The same solver in 3D: a coarse hydrostatic tank stays at rest with hydrostatic pressure,
+and a coarse 3D dam break with its barrier starts to collapse like the 2D one.
+
+The reference pressure is rho g (h_s - z) with h_s the level of the top particle row, as in
+test_solver.py.  dt_max is raised to 5 ms for the tank (water at rest has no CFL limit; the
+force limit of Eq. 31 allows 12 ms): 1 s in 200 steps keeps the test short.
+"""
+import numpy as np
+import pytest
+
+from taichi_fpm.fields import FLUID
+from taichi_fpm.scene import load_scene
+from taichi_fpm.simulation import Simulation
+
+RHO, G = 1000.0, 9.81
+
+
+@pytest.fixture(scope="module")
+def tank3d():
+    sc = load_scene("scenes/hydrostatic_tank_3d.yaml",
+                    ["discretisation.dx=0.02", "container.upper=[0.2, 0.12, 0.16]",
+                     "fluid_blocks=[{lower: [0, 0, 0], upper: [0.2, 0.12, 0.1]}]",
+                     "time.dt_max=0.005"])
+    sim = Simulation(sc, log=lambda *a: None)
+    s0 = sim.state()
+    level0 = s0["x"][s0["kind"] == FLUID, 2].max()
+    infos = [sim.step() for _ in range(200)]
+    return sim, level0, infos
+
+
+def test_3d_tank_stays_at_rest(tank3d):
+    sim, level0, infos = tank3d
+    assert sim.t == pytest.approx(1.0)
+    # issue bound: |u| <= 2 % of sqrt(g h); the 2D solver does ~1e-7 m/s, bound 1e-3 of it here
+    assert max(i.umax for i in infos) < 1e-3 * np.sqrt(G * level0)
+    assert all(i.ppe.converged for i in infos)
+
+
+def test_3d_tank_pressure_is_hydrostatic(tank3d):
+    sim, level0, _ = tank3d
+    st = sim.state()
+    fl = st["kind"] == FLUID
+    exact = RHO * G * (level0 - st["x"][fl, 2])
+    rms = np.sqrt(np.mean((st["p"][fl] - exact) ** 2)) / (RHO * G * level0)
+    assert rms < 0.02                     # the issue's bound (2 % of rho g h)
+    level = st["x"][fl, 2].max()
+    assert abs(level - level0) < 0.05 * sim.dx
+    # only the top layer is free surface
+    assert not (st["surface"][fl] & (st["x"][fl, 2] < level0 - 1.5 * sim.dx)).any()
+
+
+def test_3d_dam_break_collapses(tmp_path):
+    sc = load_scene("scenes/dam_break_3d_obstacle.yaml", ["discretisation.dx=0.0146"])
+    sim = Simulation(sc, log=lambda *a: None)
+    s0 = sim.state()
+    x0 = s0["x"][s0["kind"] == FLUID]
+    for _ in range(60):                  # t = 0.06 s
+        info = sim.step()
+    st = sim.state()
+    fl = st["kind"] == FLUID
+    assert info.ppe.converged and np.isfinite(st["v"]).all()
+    # the column has started to spread along x and to fall, and stays symmetric-ish in y
+    assert st["x"][fl, 0].max() > x0[:, 0].max() + sim.dx
+    assert st["x"][fl, 2].max() < x0[:, 2].max()
+    assert abs(st["v"][fl, 1]).max() < 0.2 * abs(st["v"][fl, 0]).max()
