@@ -29,6 +29,7 @@ def save(path, sim, runner: dict, parameters: dict) -> None:
     st = read_state(sim.f)
     meta = {"format": FORMAT, "t": sim.t, "step": sim.step_count, "dt": sim.dt,
             "escaped": sim.escaped, "retries": sim.retries, "timings": dict(sim.timings),
+            "n_ref": sim.n_ref,
             "dimension": sim.dim, "runner": runner, "parameters": parameters}
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
@@ -77,5 +78,6 @@ def restore(sim, ck: dict) -> None:
                ids=ck["id"], anchor=ck["anchor"], body=ck["body"])
     sim.t, sim.step_count, sim.dt = float(meta["t"]), int(meta["step"]), float(meta["dt"])
     sim.escaped, sim.retries = int(meta["escaped"]), int(meta["retries"])
+    sim.n_ref = meta.get("n_ref")
     sim.bodies.start(sim.t)
     sim.timings.update(meta["timings"])

@@ -160,7 +160,10 @@ class Projection:
     # -- Eq. 7 with Eq. 9 --------------------------------------------------------------------
     @ti.kernel
     def pressure_rows(self, dt: float, rho: float, g: ti.types.vector(3, float),
-                      min_support: ti.i32, extrapolate: ti.i32):
+                      min_support: ti.i32, extrapolate: ti.i32, volume: float, n0: float):
+        """Row types and right sides of Eq. 7 (Eq. 9 at walls).  ``volume`` > 0 adds the
+        density-invariance source volume rho/dt^2 (n0 - n_i)/n0 to interior rows (METHOD.md
+        §4): where particles have crowded (n_i > n0) the pressure rises and spreads them."""
         f = ti.Vector([g[a] for a in ti.static(range(self.dim))])
         for c in ti.static([D_SURFACE, D_FALLBACK, D_BALLISTIC, D_DRY, D_NSUM, D_NINTERIOR]):
             self.f.diag[c] = 0.0
@@ -184,6 +187,8 @@ class Projection:
                     for k in range(self.f.nnbr[i]):
                         div += self.f.c_grad[i, k].dot(self.f.u_tilde[self.f.nbr[i, k]])
                     rhs = rho / dt * div
+                    if volume > 0.0:
+                        rhs += volume * rho / (dt * dt) * (n0 - self.f.nsum[i]) / n0
                     # rounded to 2^-20, so the atomic f64 sum is exact in any order (runs
                     # reproduce their diagnostics bit for bit)
                     self.f.diag[D_NSUM] += ti.round(self.f.nsum[i] * 1048576.0) / 1048576.0

@@ -174,6 +174,9 @@ class Solver:
                                doc="set negative pressures to zero before the projection")
     check_every: int = key(4, kind="int", positive=True,
                            doc="iterations between convergence checks (host reads)")
+    volume_correction: float = key(0.0, kind="float", nonneg=True, maximum=1.0,
+                                   doc="density-invariance source in the PPE, c rho/dt^2 (n0 - "
+                                       "n_i)/n0 (METHOD.md §4; 0 = off): counters volume drift")
     retries: int = key(3, kind="int", nonneg=True,
                        doc="a step whose pressure solve does not converge is redone with half "
                            "the dt, at most this many times; then the run stops")

@@ -120,6 +120,7 @@ class Simulation:
         self._g3 = np.zeros(3)
         self._g3[:self.dim] = self.g
         self._in_step = False  # between backup_state and the end of a step
+        self.n_ref = None      # reference kernel sum of the volume correction
         self.retries = 0      # steps redone with a smaller dt
         self.escaped = 0      # fluid particles that left the grid (kept, kind ESCAPED)
 
@@ -219,7 +220,8 @@ class Simulation:
         t3 = clock()
         self.proj.intermediate_velocity(dt, self.nu, self._g3)
         self.proj.pressure_rows(dt, self.rho, self._g3, sc.free_surface.min_support,
-                                int(sc.discretisation.wall_pressure == "extrapolated"))
+                                int(sc.discretisation.wall_pressure == "extrapolated"),
+                                sc.solver.volume_correction, self._n_reference())
         self.rows.assemble()
         res = self.solver.solve(sc.solver.tolerance, sc.solver.max_iterations,
                                 sc.solver.check_every)
@@ -248,6 +250,21 @@ class Simulation:
                         shift_max=float(diag[D_SHIFT_MAX]),
                         collisions=int(diag[D_COLLISIONS]) // 2, nan=int(diag[D_NAN]))
         return info, escaped
+
+    def _n_reference(self) -> float:
+        """Kernel sum the volume correction keeps: the mean over interior fluid at the first
+        step (not the lattice n0: wall particles sit dx/2 from the first fluid row, so a
+        resting cloud already sums to more than n0 near walls)."""
+        if self.scene.solver.volume_correction <= 0:
+            return self.n0
+        if self.n_ref is None:
+            n = self.f.n[None]
+            kind = self.f.state.kind.to_numpy()[:n]
+            interior = (kind == FLUID) & (self.f.surface.to_numpy()[:n] == 0)
+            self.n_ref = float(self.f.nsum.to_numpy()[:n][interior].mean())
+            self.log(f"volume correction: reference kernel sum {self.n_ref:.6g} "
+                     f"({self.n_ref / self.n0:.4f} n0)")
+        return self.n_ref
 
     # -- failures ---------------------------------------------------------------------------
     def _fail(self, what: str, step: int, t: float, culprit):

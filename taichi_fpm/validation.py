@@ -394,15 +394,8 @@ def plot_dam_break(t, front, height, L: float, g: float = 9.81, path="dam_break.
     """Write one PNG: front Z vs T (left) and residual height H vs tau (right), simulated
     (line) against Martin & Moyce (markers). ``front`` and ``height`` are in m, either may be
     None (panel with the experiment only). Returns the path. Needs matplotlib."""
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("plot_dam_break needs matplotlib (pip install 'taichi-fpm[plots]')") \
-            from exc
     t = np.asarray(t, dtype=np.float64)
-    fig = Figure(figsize=(10.0, 4.2))
-    FigureCanvasAgg(fig)
+    fig = _figure((10.0, 4.2))
     ax1, ax2 = fig.subplots(1, 2)
 
     Te, Ze = load_martin_moyce_front()
@@ -437,13 +430,7 @@ def plot_dam_break(t, front, height, L: float, g: float = 9.81, path="dam_break.
 
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = os.fspath(path)
-    parent = os.path.dirname(path)
-    if parent:
-        os.makedirs(parent, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    return path
+    return _save(fig, path, dpi)
 
 
 def _figure(size):
