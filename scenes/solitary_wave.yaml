@@ -19,6 +19,6 @@ discretisation:
 time: {end: 4.0}
 output:
   colour_by: speed
-  gauges: [1.0]
+  gauges: [0.8, 1.0, 1.2]
   runup: true
   resolution: [1600, 480]

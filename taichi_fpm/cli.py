@@ -127,13 +127,15 @@ def _find_scene(name: str) -> Path:
 
 
 def cmd_validate(args) -> int:
-    import numpy as np
     from .probes import read_probes
-    from .validation import front_errors, height_errors, plot_dam_break
     args.scene = str(_find_scene(args.case))
     scene = _load(args)
-    rc, out = _run(scene, args)
-    _report(rc, out)
+    if args.existing:
+        out = Path(args.out) if args.out else Path("renders") / scene.name
+        rc = 0
+    else:
+        rc, out = _run(scene, args)
+        _report(rc, out)
     try:
         pr = read_probes(out / "probes.csv")
     except (OSError, ValueError) as e:
@@ -142,6 +144,25 @@ def cmd_validate(args) -> int:
     if pr["t"].size == 0:
         _err("no probe data to validate (the run wrote no output times)")
         return rc or 1
+    kinds = {m.type for m in scene.motions}
+    if "piston_solitary" in kinds:
+        _validate_wave(scene, pr)
+    elif "sway" in kinds or "table" in kinds:
+        _validate_sloshing(scene, pr, out)
+    elif any(b.surface_amplitude for b in scene.fluid_blocks):
+        _validate_free_sloshing(scene, pr)
+    else:
+        _validate_dam_break(scene, pr, out)
+    return rc
+
+
+def _depth(scene) -> float:
+    return max(b.upper[-1] for b in scene.fluid_blocks) - scene.container.lower[-1]
+
+
+def _validate_dam_break(scene, pr, out):
+    import numpy as np
+    from .validation import front_errors, height_errors, plot_dam_break
     L = max(b.upper[0] for b in scene.fluid_blocks) - scene.container.lower[0]
     wall_x = scene.container.lower[0]
     g = float(np.linalg.norm(scene.gravity))
@@ -162,7 +183,72 @@ def cmd_validate(args) -> int:
         print(f"\nplot: {png}")
     except ImportError as e:
         _err(str(e))
-    return rc
+
+
+def _validate_wave(scene, pr):
+    import math
+    import numpy as np
+    from .validation import crest_speed, su_mirie_runup
+    m = next(m for m in scene.motions if m.type == "piston_solitary")
+    d, e = m.depth, m.height_ratio
+    g = float(np.linalg.norm(scene.gravity))
+    print(f"\nsolitary wave H/d = {e:g}, d = {d:g} m, H = {e * d:.4g} m")
+    gauges = {}
+    for name in pr:
+        if name.startswith("gauge_") and np.isfinite(pr[name]).any():
+            x = float(name[6:])
+            gauges[x] = pr[name]
+            k = int(np.nanargmax(pr[name]))
+            crest = pr[name][k] - d
+            print(f"  gauge x = {x:g} m: crest {crest:.4g} m = {crest / (e * d):.3f} H at "
+                  f"t = {pr['t'][k]:.3f} s")
+    c_theory = math.sqrt(g * d * (1 + e))
+    c = crest_speed(pr["t"], gauges)
+    if np.isfinite(c):
+        print(f"  crest speed {c:.4g} m/s; sqrt(g (H + d)) = {c_theory:.4g} m/s "
+              f"({100 * (c / c_theory - 1):+.1f} %)")
+    if "runup" in pr and np.isfinite(pr["runup"]).any():
+        k = int(np.nanargmax(pr["runup"]))
+        R = (pr["runup"][k] - d) / d
+        sm = su_mirie_runup(e)
+        print(f"  maximum run-up R/d = {R:.4f} at t = {pr['t'][k]:.3f} s; Su & Mirie {sm:.4f} "
+              f"({100 * (R / sm - 1):+.1f} %)")
+
+
+def _validate_sloshing(scene, pr, out):
+    import json
+    import numpy as np
+    from .validation import peaks_per_period
+    m = next(m for m in scene.motions if m.type == "sway")
+    for name in (n for n in pr if n.startswith("p_")):
+        pt = scene.output.pressure_points[int(name[2:])]
+        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {m.period:g} s")
+        for k, t, p in peaks_per_period(pr["t"], pr[name], m.period):
+            print(f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s")
+    try:
+        steps = [json.loads(s) for s in (out / "steps.jsonl").read_text().splitlines()]
+    except OSError:
+        return
+    n = len(steps)
+    if n:
+        fb = sum(s["fallback"] > 0 for s in steps) / n
+        pen = sum(s["penetration"] > 0 for s in steps) / n
+        print(f"\n{n} steps: {100 * fb:.1f} % with a fallback stencil, {100 * pen:.1f} % with a "
+              f"penetration correction; mean fallbacks per step "
+              f"{np.mean([s['fallback'] for s in steps]):.2f}")
+
+
+def _validate_free_sloshing(scene, pr):
+    from .validation import linear_sloshing_period, oscillation_period
+    import numpy as np
+    L = scene.container.upper[0] - scene.container.lower[0]
+    h = _depth(scene)
+    g = float(np.linalg.norm(scene.gravity))
+    T_lin = linear_sloshing_period(L, h, g)
+    T, n = oscillation_period(pr["t"], pr["centroid_x"])
+    print(f"\nfree sloshing, L = {L:g} m, h = {h:g} m: first-mode period from the centre of "
+          f"mass {T:.4f} s over {n} half-periods; linear theory {T_lin:.4f} s "
+          f"({100 * (T / T_lin - 1):+.2f} %)")
 
 
 # -- sweep --------------------------------------------------------------------------------------
@@ -218,9 +304,14 @@ def _parser() -> argparse.ArgumentParser:
     run_opts(p)
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("validate", help="run the dam break and compare with Martin & Moyce")
-    p.add_argument("case", help="dam_break_2d (scenes/dam_break_2d.yaml) or a scene file")
+    p = sub.add_parser("validate", help="run a benchmark case and compare with its reference")
+    p.add_argument("case", help="a scene name (scenes/NAME.yaml) or file: dam breaks against "
+                                "Martin & Moyce, solitary waves against Su & Mirie and "
+                                "sqrt(g(H+d)), sloshing (peaks at the pressure points), free "
+                                "sloshing against linear theory")
     run_opts(p)
+    p.add_argument("--existing", action="store_true",
+                   help="do not run: evaluate the run already in the run folder (--out)")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("sweep", help="run a scene for each value of one key, in parallel")

@@ -476,3 +476,46 @@ def plot_runup(e, R_over_d, path="runup.png", *, label: str = "FPM", title: str 
     if title:
         ax.set_title(title)
     return _save(fig, path, dpi)
+
+
+# -- sloshing and waves --------------------------------------------------------------------------
+def linear_sloshing_period(L: float, h: float, g: float = 9.81, mode: int = 1) -> float:
+    """First (or n-th) mode of a rectangular tank: w^2 = g k tanh(k h), k = n pi / L."""
+    k = mode * math.pi / L
+    return 2.0 * math.pi / math.sqrt(g * k * math.tanh(k * h))
+
+
+def oscillation_period(t, y, skip: float = 0.0) -> tuple[float, int]:
+    """(period, number of half-periods used) from the zero crossings of y - mean(y) after
+    ``skip`` s, each crossing time interpolated linearly; NaN if fewer than 3 crossings."""
+    t, y = _series(t, y, "signal")
+    keep = t >= skip
+    t, y = t[keep], y[keep] - np.mean(y[keep])
+    s = np.signbit(y)
+    k = np.flatnonzero(s[1:] != s[:-1])
+    if len(k) < 3:
+        return float("nan"), 0
+    tc = t[k] - y[k] * (t[k + 1] - t[k]) / (y[k + 1] - y[k])
+    return float(2.0 * (tc[-1] - tc[0]) / (len(tc) - 1)), len(tc) - 1
+
+
+def peaks_per_period(t, y, period: float) -> list[tuple[int, float, float]]:
+    """[(period index, time of the maximum, maximum)] of y in each whole period [kT, (k+1)T)."""
+    t, y = _series(t, y, "signal")
+    out = []
+    for k in range(int(t[-1] // period)):
+        sel = (t >= k * period) & (t < (k + 1) * period) & np.isfinite(y)
+        if sel.any():
+            i = np.flatnonzero(sel)[np.argmax(y[sel])]
+            out.append((k, float(t[i]), float(y[i])))
+    return out
+
+
+def crest_speed(t, gauges: dict) -> float:
+    """Crest speed from the arrival times of the maximum at two or more gauges
+    ({x: elevation series}); a least-squares line x(t_crest)."""
+    xs = sorted(gauges)
+    if len(xs) < 2:
+        return float("nan")
+    tc = [float(np.asarray(t)[np.nanargmax(gauges[x])]) for x in xs]
+    return float(np.polyfit(tc, xs, 1)[0])
