@@ -30,6 +30,10 @@ class Projection:
         self.dim = fields.dim
         self.slip = ti.field(ti.i32, shape=())   # free-slip tangential velocity at walls
         self.slip[None] = 1
+        # shifting at particles without a quadratic fit: 0 shift and correct the velocity,
+        # 1 shift without the Taylor velocity fix, 2 leave them alone (scene shifting.sparse)
+        self.shift_sparse = ti.field(ti.i32, shape=())
+        self.shift_sparse[None] = 0
 
     # -- analytic walls ---------------------------------------------------------------------
     @ti.func
@@ -240,7 +244,9 @@ class Projection:
         self.f.diag[D_SHIFT_MAX] = 0.0
         for i in range(self.f.n[None]):
             dr = ti.Vector.zero(float, self.dim)
-            if self.f.state[i].kind == FLUID and self.f.stencil[i] != STENCIL_NONE:
+            st = self.f.stencil[i]
+            if self.f.state[i].kind == FLUID and st != STENCIL_NONE and \
+                    (st == STENCIL_QUADRATIC or self.shift_sparse[None] < 2):
                 xi = self.f.state[i].x
                 R = ti.Vector.zero(float, self.dim)
                 rsum, cnt = 0.0, 0
@@ -268,8 +274,9 @@ class Projection:
             if self.f.state[i].kind == FLUID:
                 dr = self.f.shift[i]
                 du = ti.Vector.zero(float, self.dim)
-                for k in range(self.f.nnbr[i]):
-                    du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
+                if self.f.stencil[i] == STENCIL_QUADRATIC or self.shift_sparse[None] == 0:
+                    for k in range(self.f.nnbr[i]):
+                        du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
                 self.f.u_tilde[i] = self.f.state[i].v + du   # u_tilde as scratch
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:

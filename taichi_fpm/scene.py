@@ -141,6 +141,10 @@ class Shifting:
                        doc="largest shift per step, as a fraction of dx")
     velocity_filter: float = key(0.1, kind="float", minimum=0.0, maximum=1.0,
                                  doc="XSPH-type velocity filter eps (0 = off)")
+    sparse: str = key("skip", kind="str", choices=("correct", "no_correction", "skip"),
+                      doc="particles without a quadratic fit (surface, spray): correct = shift "
+                          "and Taylor-correct the velocity with their (linear) gradient; "
+                          "no_correction = shift only; skip = do not shift them")
 
 
 @dataclass

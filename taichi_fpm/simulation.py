@@ -104,6 +104,7 @@ class Simulation:
         self.solver = BiCGSTAB(self.f)
         self.proj = Projection(self.f)
         self.proj.slip[None] = int(d.wall_slip)
+        self.proj.shift_sparse[None] = ("correct", "no_correction", "skip").index(s.shifting.sparse)
         self.t, self.step_count = 0.0, 0
         self.dt = self.initial_dt()
         self.timings = {k: 0.0 for k in PHASES}
