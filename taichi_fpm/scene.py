@@ -128,6 +128,10 @@ class FreeSurface:
     min_support: int = key(0, kind="int", nonneg=True,
                            doc="a fluid particle with fewer usable neighbours (itself "
                                "included) flies ballistically, p = 0")
+    cone_angle: float = key(40.0, kind="float", minimum=0.0, maximum=89.0, unit="deg",
+                            doc="fluid is also surface if the cone of this half-angle pointing "
+                                "away from its neighbours' centroid holds no neighbour within "
+                                "h0 (films on walls, whose kernel sum the wall fills); 0 = off")
     min_wet: int = key(6, kind="int", nonneg=True,
                        doc="a wall particle with fewer fluid neighbours is dry")
 

@@ -8,7 +8,9 @@ cloud is disordered (METHOD.md §7), so a particle is free surface when
     n_i < beta n0  and  |sum_j w_ij (r_j - r_i)| / (h0 sum_j w_ij) > asymmetry,   or
     that asymmetry > strong_asymmetry whatever n_i (a film one particle thick on a wall has
     n_i = 0.97 n0 -- the wall and its dummies fill it -- and asymmetry 0.12; interior
-    particles stay below 0.035 on a lattice, 0.062 at 30 % jitter).
+    particles stay below 0.035 on a lattice, 0.062 at 30 % jitter), or
+    (fluid only) the cone of half-angle ``cone_angle`` around -m, m = sum_j w_ij (r_j - r_i),
+    holds no counted neighbour within h0: the particle faces empty space (a film on a wall).
 
 A wall particle that fails the same test, or that has fewer than ``min_wet`` fluid
 neighbours, is dry: it drops out of the PPE and of every stencil (METHOD.md §3).
@@ -49,8 +51,12 @@ class SurfaceDetector:
         self.asym = ti.field(float, shape=())
         self.strong = ti.field(float, shape=())
         self.min_wet = ti.field(ti.i32, shape=())
+        self.cone = ti.field(float, shape=())   # cos of the empty-cone half-angle; -2 = off
+        self.cone[None] = -2.0
 
-    def configure(self, n0, beta, sparse, asymmetry, min_wet, strong=1e30):
+    def configure(self, n0, beta, sparse, asymmetry, min_wet, strong=1e30, cone_angle=0.0):
+        import math
+        self.cone[None] = math.cos(math.radians(cone_angle)) if cone_angle > 0 else -2.0
         self.n0[None], self.beta[None], self.sparse[None] = n0, beta, sparse
         self.strong[None] = strong if strong > 0 else 1e30
         self.asym[None], self.min_wet[None] = asymmetry, min_wet
@@ -93,7 +99,28 @@ class SurfaceDetector:
         if s < self.sparse[None] * n0 or (s < self.beta[None] * n0 and a > self.asym[None]) \
                 or a > self.strong[None]:
             surf = 1
+        if ti.static(use_state):
+            if surf == 0 and self.cone[None] > -1.0 and a > 1e-3:
+                surf = self.empty_cone(i, -m / m.norm())
         return s, g, surf, nfluid
+
+    @ti.func
+    def empty_cone(self, i, nrm) -> ti.i32:
+        """1 if no counted neighbour lies in the cone of half-angle acos(cone) around nrm
+        (the side away from the neighbours' centroid), within the support: the particle
+        faces empty space there, whatever its kernel sum (a film one particle thick on a
+        wall, whose kernel sum the wall and its dummies fill)."""
+        empty = 1
+        xi = self.f.state[i].x
+        h0 = self.f.h0[None]
+        for k in range(1, self.f.nnbr[i]):
+            j = self.f.nbr[i, k]
+            if self.counts(i, j):
+                r = self.f.state[j].x - xi
+                d = r.norm()
+                if d < h0 and r.dot(nrm) > self.cone[None] * d:
+                    empty = 0
+        return empty
 
     @ti.kernel
     def _walls(self):
