@@ -99,7 +99,8 @@ class Simulation:
         self.n0 = lattice_kernel_sum(self.dim, d.support_ratio, d.weight)
         fs = s.free_surface
         self.surface.configure(self.n0, fs.beta, fs.sparse, fs.asymmetry, fs.min_wet,
-                               fs.strong_asymmetry, fs.cone_angle)
+                               fs.strong_asymmetry, fs.cone_angle,
+                               fs.cone_directions)
         self.rows = PressureRows(self.f)
         self.solver = BiCGSTAB(self.f)
         self.proj = Projection(self.f)

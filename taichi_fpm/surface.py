@@ -53,10 +53,13 @@ class SurfaceDetector:
         self.min_wet = ti.field(ti.i32, shape=())
         self.cone = ti.field(float, shape=())   # cos of the empty-cone half-angle; -2 = off
         self.cone[None] = -2.0
+        self.cone_all = ti.field(ti.i32, shape=())  # also the lattice directions
 
-    def configure(self, n0, beta, sparse, asymmetry, min_wet, strong=1e30, cone_angle=0.0):
+    def configure(self, n0, beta, sparse, asymmetry, min_wet, strong=1e30, cone_angle=0.0,
+                  cone_directions="normal"):
         import math
         self.cone[None] = math.cos(math.radians(cone_angle)) if cone_angle > 0 else -2.0
+        self.cone_all[None] = int(cone_directions == "all")
         self.n0[None], self.beta[None], self.sparse[None] = n0, beta, sparse
         self.strong[None] = strong if strong > 0 else 1e30
         self.asym[None], self.min_wet[None] = asymmetry, min_wet
@@ -100,9 +103,24 @@ class SurfaceDetector:
                 or a > self.strong[None]:
             surf = 1
         if ti.static(use_state):
-            if surf == 0 and self.cone[None] > -1.0 and a > 1e-3:
-                surf = self.empty_cone(i, -m / m.norm())
+            if surf == 0 and self.cone[None] > -1.0:
+                if a > 1e-3:
+                    surf = self.empty_cone(i, -m / m.norm())
+                if surf == 0 and self.cone_all[None]:
+                    surf = self.empty_lattice_cone(i)
         return s, g, surf, nfluid
+
+    @ti.func
+    def empty_lattice_cone(self, i) -> ti.i32:
+        """The empty-cone test around each of the 3^d - 1 lattice directions (axes and
+        diagonals): catches films whose -m is tilted by a nearby corner."""
+        surf = 0
+        for c in ti.static(range(3 ** self.dim)):
+            if ti.static(c != (3 ** self.dim - 1) // 2):
+                d = ti.Vector([float((c // 3 ** a) % 3 - 1) for a in ti.static(range(self.dim))])
+                if surf == 0:
+                    surf = self.empty_cone(i, d / d.norm())
+        return surf
 
     @ti.func
     def empty_cone(self, i, nrm) -> ti.i32:
