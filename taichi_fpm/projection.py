@@ -81,7 +81,7 @@ class Projection:
         hit = 0
         for _ in ti.static(range(self.dim)):
             d, n = self.wall_distance(x)
-            if d < guard:
+            if d < guard * (1.0 - 1e-9):   # the first lattice row sits at 0.5 dx exactly
                 x += (guard - d) * n
                 vn = (v - self.f.wall_u[None]).dot(n)
                 if vn < 0.0:

@@ -105,8 +105,9 @@ class Discretisation:
     pivot_tolerance: float = key(0.0, kind="float", minimum=0.0, maximum=0.5,
                                  doc="a Cholesky pivot below this fraction of its diagonal "
                                      "makes the fit fall back (0 = 1e-6 in f64, 1e-4 in f32)")
-    wall_guard: float = key(0.25, kind="float", positive=True, maximum=1.0,
-                            doc="penetration guard: fluid is kept this fraction of dx from walls")
+    wall_guard: float = key(0.5, kind="float", positive=True, maximum=1.0,
+                            doc="penetration guard: fluid is kept this fraction of dx from walls "
+                                "(0.5: no closer than the initial lattice's first row)")
     max_neighbours: int = key(0, kind="int", nonneg=True,
                               doc="neighbour-list capacity per particle; 0 = estimated from "
                                   "the support ratio")
@@ -128,7 +129,7 @@ class FreeSurface:
     min_support: int = key(0, kind="int", nonneg=True,
                            doc="a fluid particle with fewer usable neighbours (itself "
                                "included) flies ballistically, p = 0")
-    cone_angle: float = key(40.0, kind="float", minimum=0.0, maximum=89.0, unit="deg",
+    cone_angle: float = key(45.0, kind="float", minimum=0.0, maximum=89.0, unit="deg",
                             doc="fluid is also surface if the cone of this half-angle pointing "
                                 "away from its neighbours' centroid holds no neighbour within "
                                 "h0 (films on walls, whose kernel sum the wall fills); 0 = off")
