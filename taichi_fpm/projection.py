@@ -30,6 +30,10 @@ class Projection:
         self.dim = fields.dim
         self.slip = ti.field(ti.i32, shape=())   # free-slip tangential velocity at walls
         self.slip[None] = 1
+        # shifting at particles without a quadratic fit: 0 shift and correct the velocity,
+        # 1 shift without the Taylor velocity fix, 2 leave them alone (scene shifting.sparse)
+        self.shift_sparse = ti.field(ti.i32, shape=())
+        self.shift_sparse[None] = 0
 
     # -- analytic walls ---------------------------------------------------------------------
     @ti.func
@@ -79,7 +83,7 @@ class Projection:
         hit = 0
         for _ in ti.static(range(self.dim)):
             d, n, b = self.wall_distance(x)
-            if d < guard:
+            if d < guard * (1.0 - 1e-9):   # the first lattice row sits at 0.5 dx exactly
                 x += (guard - d) * n
                 vn = (v - self.f.body_u[b]).dot(n)
                 if vn < 0.0:
@@ -262,7 +266,9 @@ class Projection:
         self.f.diag[D_SHIFT_MAX] = 0.0
         for i in range(self.f.n[None]):
             dr = ti.Vector.zero(float, self.dim)
-            if self.f.state[i].kind == FLUID and self.f.stencil[i] != STENCIL_NONE:
+            st = self.f.stencil[i]
+            if self.f.state[i].kind == FLUID and st != STENCIL_NONE and \
+                    (st == STENCIL_QUADRATIC or self.shift_sparse[None] < 2):
                 xi = self.f.state[i].x
                 R = ti.Vector.zero(float, self.dim)
                 rsum, cnt = 0.0, 0
@@ -290,8 +296,9 @@ class Projection:
             if self.f.state[i].kind == FLUID:
                 dr = self.f.shift[i]
                 du = ti.Vector.zero(float, self.dim)
-                for k in range(self.f.nnbr[i]):
-                    du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
+                if self.f.stencil[i] == STENCIL_QUADRATIC or self.shift_sparse[None] == 0:
+                    for k in range(self.f.nnbr[i]):
+                        du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
                 self.f.u_tilde[i] = self.f.state[i].v + du   # u_tilde as scratch
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:

@@ -116,8 +116,9 @@ class Discretisation:
     pivot_tolerance: float = key(0.0, kind="float", minimum=0.0, maximum=0.5,
                                  doc="a Cholesky pivot below this fraction of its diagonal "
                                      "makes the fit fall back (0 = 1e-6 in f64, 1e-4 in f32)")
-    wall_guard: float = key(0.25, kind="float", positive=True, maximum=1.0,
-                            doc="penetration guard: fluid is kept this fraction of dx from walls")
+    wall_guard: float = key(0.5, kind="float", positive=True, maximum=1.0,
+                            doc="penetration guard: fluid is kept this fraction of dx from walls "
+                                "(0.5: no closer than the initial lattice's first row)")
     max_neighbours: int = key(0, kind="int", nonneg=True,
                               doc="neighbour-list capacity per particle; 0 = estimated from "
                                   "the support ratio")
@@ -139,6 +140,13 @@ class FreeSurface:
     min_support: int = key(0, kind="int", nonneg=True,
                            doc="a fluid particle with fewer usable neighbours (itself "
                                "included) flies ballistically, p = 0")
+    cone_angle: float = key(45.0, kind="float", minimum=0.0, maximum=89.0, unit="deg",
+                            doc="fluid is also surface if the cone of this half-angle pointing "
+                                "away from its neighbours' centroid holds no neighbour within "
+                                "h0 (films on walls, whose kernel sum the wall fills); 0 = off")
+    cone_directions: str = key("normal", kind="str", choices=("normal", "all"),
+                               doc="directions of the empty-cone test: normal = -m only; all = "
+                                   "also the 3^d - 1 axis and diagonal directions")
     min_wet: int = key(6, kind="int", nonneg=True,
                        doc="a wall particle with fewer fluid neighbours is dry")
 
@@ -152,6 +160,10 @@ class Shifting:
                        doc="largest shift per step, as a fraction of dx")
     velocity_filter: float = key(0.1, kind="float", minimum=0.0, maximum=1.0,
                                  doc="XSPH-type velocity filter eps (0 = off)")
+    sparse: str = key("skip", kind="str", choices=("correct", "no_correction", "skip"),
+                      doc="particles without a quadratic fit (surface, spray): correct = shift "
+                          "and Taylor-correct the velocity with their (linear) gradient; "
+                          "no_correction = shift only; skip = do not shift them")
 
 
 @dataclass

@@ -109,11 +109,13 @@ class Simulation:
         self.n0 = lattice_kernel_sum(self.dim, d.support_ratio, d.weight)
         fs = s.free_surface
         self.surface.configure(self.n0, fs.beta, fs.sparse, fs.asymmetry, fs.min_wet,
-                               fs.strong_asymmetry)
+                               fs.strong_asymmetry, fs.cone_angle,
+                               fs.cone_directions)
         self.rows = PressureRows(self.f)
         self.solver = BiCGSTAB(self.f)
         self.proj = Projection(self.f)
         self.proj.slip[None] = int(d.wall_slip)
+        self.proj.shift_sparse[None] = ("correct", "no_correction", "skip").index(s.shifting.sparse)
         self.t, self.step_count = 0.0, 0
         self.dt = self.initial_dt()
         self.timings = {k: 0.0 for k in PHASES}

@@ -461,7 +461,7 @@ def test_scene_docs_cover_every_key():
               "discretisation.dx", "material.density", "free_surface.beta", "time.end",
               "solver.tolerance", "output.stills", "obstacles[].upper", "precision"):
         assert f"| `{k}` |" in doc, k
-    assert "source" not in doc  # internal field
+    assert "| `source` |" not in doc  # internal field
     rows = [ln for ln in doc.splitlines() if ln.startswith("| `")]
     assert len(rows) > 30
     for ln in rows:  # five cells each: pipes inside a cell are escaped
