@@ -129,7 +129,14 @@ def run_sweep(scene_path: str, sweep: str, fixed: list[str], out: Path | None = 
 
 def report_runup(rows, key, out: Path, echo=print) -> None:
     from .validation import plot_runup, runup_errors
-    ok = [r for r in rows if "R_over_d" in r and np.isfinite(r["R_over_d"])]
+    ok = [r for r in rows if r.get("status") == "finished" and np.isfinite(r.get("R_over_d",
+                                                                               np.nan))]
+    for r in rows:
+        if r not in ok:       # a run that stopped early: its probes end in the failure
+            echo(f"run {r['index']} ({key} = {r[key]:g}) {r.get('status')} at t = "
+                 f"{r.get('t_end')}: left out of the comparison")
+    if not ok:
+        return
     e = np.array([r[key] for r in ok])
     R = np.array([r["R_over_d"] for r in ok])
     err = runup_errors(e, R)
