@@ -4,7 +4,7 @@
 # the left wall, 0.235 m above the floor, is probe p_0.  ~19,500 fluid particles.
 name: sloshing_model_b
 dimension: 2
-container: {lower: [0.0, 0.0], upper: [0.465, 0.30], open_top: true}
+container: {lower: [0.0, 0.0], upper: [0.465, 0.30], open_top: false}   # closed: the water reaches the roof
 fluid_blocks:
   - {lower: [0.0, 0.0], upper: [0.465, 0.249]}
 motions:

@@ -63,3 +63,18 @@ def test_3d_dam_break_collapses(tmp_path):
     assert st["x"][fl, 0].max() > x0[:, 0].max() + sim.dx
     assert st["x"][fl, 2].max() < x0[:, 2].max()
     assert abs(st["v"][fl, 1]).max() < 0.2 * abs(st["v"][fl, 0]).max()
+
+
+def test_3d_run_folder_has_frames(tmp_path):
+    """A 3D run draws its frames with the 3D renderer: video, a still, and VTK fields."""
+    from taichi_fpm import cli
+    rc = cli.main(["run", "scenes/dam_break_3d_obstacle.yaml", "--set", "discretisation.dx=0.0146",
+                   "--set", "output.stills=[0.0]", "--set", "output.resolution=[320,240]",
+                   "--set", "output.fields=[vtk]", "--end-time", "0.002", "--out", str(tmp_path),
+                   "--quiet"])
+    assert rc == 0
+    from taichi_fpm.render import load_png
+    img = load_png(tmp_path / "still_t0.000.png")
+    assert img.shape == (240, 320, 3) and (img != 255).any()
+    assert (tmp_path / "animation.mp4").stat().st_size > 0
+    assert (tmp_path / "fields" / "frame_00000.vtu").is_file()
