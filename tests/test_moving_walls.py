@@ -79,3 +79,20 @@ def test_bad_motions_are_refused(motion, msg):
     with pytest.raises(SceneError, match=msg) as e:
         load_scene("scenes/hydrostatic_tank.yaml", [f"motions=[{motion}]"])
     assert "motions[0]" in str(e.value)
+
+
+def test_resume_with_a_moving_tank_is_bitwise(tmp_path):
+    from taichi_fpm import cli
+    opts = ["--set", "discretisation.dx=0.02", "--set", "output.resolution=[320,240]",
+            "--set", "motions=[{moves: tank, type: sway, amplitude: 0.01, period: 0.5}]",
+            "--set", "output.checkpoint_interval=0.01", "--quiet", "--no-video"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert cli.main(["run", "scenes/hydrostatic_tank.yaml", *opts, "--end-time", "0.04",
+                     "--out", str(a)]) == 0
+    assert cli.main(["run", "scenes/hydrostatic_tank.yaml", *opts, "--end-time", "0.02",
+                     "--out", str(b)]) == 0
+    assert cli.main(["run", "scenes/hydrostatic_tank.yaml", *opts, "--end-time", "0.04",
+                     "--resume", str(b)]) == 0
+    with np.load(a / "final_state.npz") as p, np.load(b / "final_state.npz") as q:
+        assert all(np.array_equal(p[k], q[k]) for k in p.files)
+    assert (a / "probes.csv").read_bytes() == (b / "probes.csv").read_bytes()
