@@ -303,7 +303,7 @@ def test_floating_obstacle_has_all_faces():
 
 def test_3d_barrier_touching_floor_and_side_walls():
     s = scene(3, obstacles=OBST_3D)
-    p, g = build_particles(s), Geometry(s)
+    p = build_particles(s)
     w, n = parts(p, WALL)
     (x0, y0, z0), (x1, y1, z1) = OBST_3D[0]
     tol = 1e-9

@@ -193,7 +193,7 @@ def test_inactive_neighbours_do_not_count():
     x = np.stack(np.meshgrid(np.arange(6) * 0.1, np.arange(6) * 0.1, indexing="ij"),
                  -1).reshape(-1, 2)
     centre = np.array([0.2, 0.2])
-    s = load(c, x, np.zeros(len(x)), radius=0.3,
+    load(c, x, np.zeros(len(x)), radius=0.3,
              active=lambda s: np.linalg.norm(s["x"] - centre, axis=1) < 0.05 + 0 * s["kind"])
     c.f.set_parameters(0.3, "spline4", "full")
     counts = c.st.build()

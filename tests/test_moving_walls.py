@@ -52,6 +52,7 @@ def test_solitary_wave_runs_up_the_wall(tmp_path):
                    "--set", "container.upper=[1.0, 0.45]",
                    "--set", "fluid_blocks=[{lower: [0.0, 0.0], upper: [1.0, 0.15]}]",
                    "--set", f"motions[0].height_ratio={e}", "--set", "output.gauges=[0.5]",
+                   "--set", "time.dt_max=0.002",
                    "--end-time", "1.85", "--out", str(tmp_path), "--quiet", "--no-video"])
     assert rc == 0
     pr = read_probes(tmp_path / "probes.csv")
@@ -59,9 +60,11 @@ def test_solitary_wave_runs_up_the_wall(tmp_path):
     R = (np.nanmax(pr["runup"]) - d) / d
     crest = (np.nanmax(pr["gauge_0.5"]) - d) / (e * d)
     # At 10 particles over the depth the wave loses some height on its way: measured here
-    # R/d = 0.589 (-11 % from Su & Mirie's 0.665) and a crest of 0.97 H (dx = 11.4 mm in the
-    # 2.25 m tank: R/d = 0.613, -8 %).  Bounds: 20 % for the run-up, 15 % for the crest (the
-    # gauge reads particle tops, +-dx/2 = +-17 % of H here).
+    # R/d = 0.640 (-4 % from Su & Mirie's 0.665) and a crest of 0.97 H; with dt_max 1 ms and
+    # before the sixth-round fixes the same case gave 0.589 (-11 %), so the coarse figure moves
+    # by ~8 % with details.  Bounds: 20 % for the run-up, 15 % for the crest (the gauge reads
+    # particle tops, +-dx/2 = +-17 % of H here).  dt_max 2 ms halves the steps (Eq. 30-31
+    # allow 9 ms here).
     assert abs(R / su_mirie_runup(e) - 1.0) < 0.20, R
     assert abs(crest - 1.0) < 0.15, crest
     t_peak = pr["t"][np.nanargmax(pr["runup"])]

@@ -363,7 +363,7 @@ def test_python_tags_refused_without_constructing(tmp_path, monkeypatch):
     flag = tmp_path / "pwned"
     text = (f"name: !!python/object/apply:os.system ['touch {flag}']\n"
             "dimension: 2\n")
-    msg = refuse(tmp_path, text, "", "not valid YAML", "at line 1", "python/object/apply")
+    refuse(tmp_path, text, "", "not valid YAML", "at line 1", "python/object/apply")
     assert not flag.exists()
     assert calls == []
     # and a bare python/name tag is refused the same way

@@ -49,31 +49,24 @@ def test_3d_tank_pressure_is_hydrostatic(tank3d):
     assert not (st["surface"][fl] & (st["x"][fl, 2] < level0 - 1.5 * sim.dx)).any()
 
 
-def test_3d_dam_break_collapses(tmp_path):
-    sc = load_scene("scenes/dam_break_3d_obstacle.yaml", ["discretisation.dx=0.0146"])
-    sim = Simulation(sc, log=lambda *a: None)
-    s0 = sim.state()
-    x0 = s0["x"][s0["kind"] == FLUID]
-    for _ in range(60):                  # t = 0.06 s
-        info = sim.step()
-    st = sim.state()
-    fl = st["kind"] == FLUID
-    assert info.ppe.converged and np.isfinite(st["v"]).all()
-    # the column has started to spread along x and to fall, and stays symmetric-ish in y
-    assert st["x"][fl, 0].max() > x0[:, 0].max() + sim.dx
-    assert st["x"][fl, 2].max() < x0[:, 2].max()
-    assert abs(st["v"][fl, 1]).max() < 0.2 * abs(st["v"][fl, 0]).max()
-
-
-def test_3d_run_folder_has_frames(tmp_path):
-    """A 3D run draws its frames with the 3D renderer: video, a still, and VTK fields."""
+def test_3d_dam_break_collapses_and_is_drawn(tmp_path):
+    """60 steps of a coarse 3D dam break through the runner: the column spreads and falls,
+    and the run folder has its 3D frames (video, a still) and VTK fields."""
     from taichi_fpm import cli
+    from taichi_fpm.render import load_png
     rc = cli.main(["run", "scenes/dam_break_3d_obstacle.yaml", "--set", "discretisation.dx=0.0146",
                    "--set", "output.stills=[0.0]", "--set", "output.resolution=[320,240]",
-                   "--set", "output.fields=[vtk]", "--end-time", "0.002", "--out", str(tmp_path),
+                   "--set", "output.fields=[vtk]", "--end-time", "0.06", "--out", str(tmp_path),
                    "--quiet"])
     assert rc == 0
-    from taichi_fpm.render import load_png
+    st = np.load(tmp_path / "final_state.npz")
+    fl = st["kind"] == FLUID
+    assert int(st["step"]) == 60 and np.isfinite(st["v"]).all()
+    x0_top, x0_front = 0.292 - 0.0073, 0.146 - 0.0073          # initial lattice extremes
+    # the column has started to spread along x and to fall, and stays symmetric-ish in y
+    assert st["x"][fl, 0].max() > x0_front + 0.0146
+    assert st["x"][fl, 2].max() < x0_top
+    assert abs(st["v"][fl, 1]).max() < 0.2 * abs(st["v"][fl, 0]).max()
     img = load_png(tmp_path / "still_t0.000.png")
     assert img.shape == (240, 320, 3) and (img != 255).any()
     assert (tmp_path / "animation.mp4").stat().st_size > 0
