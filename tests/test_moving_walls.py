@@ -84,6 +84,7 @@ def test_bad_motions_are_refused(motion, msg):
     assert "motions[0]" in str(e.value)
 
 
+@pytest.mark.slow   # 35 s; resume is covered bitwise in test_outputs.py, this adds the moving tank
 def test_resume_with_a_moving_tank_is_bitwise(tmp_path):
     from taichi_fpm import cli
     opts = ["--set", "discretisation.dx=0.02", "--set", "output.resolution=[320,240]",

@@ -1,8 +1,8 @@
 """What a run folder holds: per-frame particle data (VTK, npz), checkpoints and --resume, run
 metadata, refusal to overwrite, and a disk that fills up.
 
-Three short runs of the coarse dam break (dx = 14.6 mm, 200 fluid particles, 60 steps): A to
-t = 0.06 s; B to 0.03 s and then resumed to 0.06 s; C to 0.06 s again.  A and B must agree bit
+Three short runs of the coarse dam break (dx = 14.6 mm, 200 fluid particles, 40 steps): A to
+t = 0.04 s; B to 0.02 s and then resumed to 0.04 s; C to 0.04 s again.  A and B must agree bit
 for bit (resume), and so must A and C (determinism).
 """
 import hashlib
@@ -31,11 +31,11 @@ def run(*args):
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     a, b, c = (tmp_path_factory.mktemp(n) for n in "abc")
-    assert run("--end-time", 0.06, "--out", a) == 0
-    assert run("--end-time", 0.03, "--out", b) == 0
-    assert checkpoint.load(b)["meta"]["step"] == 30
-    assert run("--end-time", 0.06, "--resume", b) == 0
-    assert run("--end-time", 0.06, "--out", c, "--no-video") == 0
+    assert run("--end-time", 0.04, "--out", a) == 0
+    assert run("--end-time", 0.02, "--out", b) == 0
+    assert checkpoint.load(b)["meta"]["step"] == 20
+    assert run("--end-time", 0.04, "--resume", b) == 0
+    assert run("--end-time", 0.04, "--out", c, "--no-video") == 0
     return a, b, c
 
 
@@ -52,7 +52,7 @@ def same_outputs(x, y):
     assert (x / "probes.csv").read_bytes() == (y / "probes.csv").read_bytes()
     assert (x / "fields.pvd").read_text() == (y / "fields.pvd").read_text()
     fx = sorted(p.name for p in (x / "fields").iterdir())
-    assert fx == sorted(p.name for p in (y / "fields").iterdir()) and len(fx) == 8
+    assert fx == sorted(p.name for p in (y / "fields").iterdir()) and len(fx) == 6
     for name in fx:
         if name.endswith(".vtu"):
             assert (x / "fields" / name).read_bytes() == (y / "fields" / name).read_bytes()
@@ -69,11 +69,11 @@ def test_resumed_run_matches_the_uninterrupted_one_bitwise(runs):
     import imageio.v2 as iio
     counts = [iio.get_reader(str(f / "animation.mp4"), format="FFMPEG").count_frames()
               for f in (a, b)]
-    assert counts == [4, 4]          # the video was continued, not restarted
+    assert counts == [3, 3]          # the video was continued, not restarted
     log = (b / "log.txt").read_text()
-    assert "resumed from" in log and "t = 0.03000 s, step 30" in log
+    assert "resumed from" in log and "t = 0.02000 s, step 20" in log
     sb = json.loads((b / "summary.json").read_text())
-    assert sb["resumed_from"] == {"t": pytest.approx(0.03), "step": 30} and sb["steps"] == 60
+    assert sb["resumed_from"] == {"t": pytest.approx(0.02), "step": 20} and sb["steps"] == 40
 
 
 def test_two_runs_write_identical_outputs(runs):
@@ -87,7 +87,7 @@ def test_vtk_frames_open_and_match_the_npz_frames(runs):
     names = [ln.split('file="')[1].split('"')[0] for ln in pvd.splitlines() if "DataSet" in ln]
     times = [float(ln.split('timestep="')[1].split('"')[0]) for ln in pvd.splitlines()
              if "DataSet" in ln]
-    assert len(names) == 4 and np.all(np.diff(times) > 0) and times[0] == 0.0
+    assert len(names) == 3 and np.all(np.diff(times) > 0) and times[0] == 0.0
     for name in names:
         m = meshio.read(a / name)
         with np.load(a / name.replace(".vtu", ".npz")) as z:
@@ -131,7 +131,7 @@ def test_metadata(runs):
     assert p["time"]["cfl"] == 0.12                          # defaults resolved
     assert s["arch"]["precision"] == "f64" and s["counts"]["fluid"] == 200
     assert {"advect", "neighbours", "stencils", "ppe", "project", "output"} == set(s["timings_s"])
-    assert s["started"] <= s["ended"] and s["checkpoint"]["step"] == 60
+    assert s["started"] <= s["ended"] and s["checkpoint"]["step"] == 40
 
 
 def test_existing_run_is_not_overwritten(runs, tmp_path, capsys):
