@@ -156,10 +156,6 @@ def cmd_validate(args) -> int:
     return rc
 
 
-def _depth(scene) -> float:
-    return max(b.upper[-1] for b in scene.fluid_blocks) - scene.container.lower[-1]
-
-
 def _validate_dam_break(scene, pr, out):
     import numpy as np
     from .validation import front_errors, height_errors, plot_dam_break
@@ -242,7 +238,8 @@ def _validate_free_sloshing(scene, pr):
     from .validation import linear_sloshing_period, oscillation_period
     import numpy as np
     L = scene.container.upper[0] - scene.container.lower[0]
-    h = _depth(scene)
+    from .runner import fluid_height
+    h = fluid_height(scene)
     g = float(np.linalg.norm(scene.gravity))
     T_lin = linear_sloshing_period(L, h, g)
     T, n = oscillation_period(pr["t"], pr["centroid_x"])

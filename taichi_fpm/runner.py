@@ -128,9 +128,11 @@ def probe_values(scene: Scene, state: dict, shift=None) -> dict:
     lo = np.asarray(scene.container.lower) + shift
     speed = np.linalg.norm(state["v"][fluid], axis=1) if fluid.any() else np.zeros(0)
     surf = fluid & (state["surface"] != 0)
+    body = connected_fluid(x, dx, mask=fluid)     # once for every probe of the row
     row = {
-        "front": front_position(x, fluid, dx, axis=0),
-        "residual_height": residual_height(x, fluid, dx, wall_x=lo[0], floor=lo[-1]),
+        "front": front_position(x, body, dx, axis=0, min_neighbours=0),
+        "residual_height": residual_height(x, body, dx, wall_x=lo[0], floor=lo[-1],
+                                           min_neighbours=0),
         "max_speed": float(np.nanmax(speed)) if speed.size else float("nan"),
         "surface_level": float(x[surf, -1].mean()) if surf.any() else float("nan"),
         # the fluid's centre of mass along x in the tank's frame (sloshing: its period)
@@ -138,7 +140,6 @@ def probe_values(scene: Scene, state: dict, shift=None) -> dict:
     }
     o = scene.output
     if o.gauges or o.runup:
-        body = connected_fluid(x, dx, mask=fluid)     # once for all gauges
         for g in o.gauges:
             row[f"gauge_{g:g}"] = wave_gauge(x, body, g + shift[0], dx, floor=lo[-1],
                                              min_neighbours=0)

@@ -43,11 +43,6 @@ def parse_range(text: str) -> tuple[str, list[float]]:
                          f"list of numbers") from None
 
 
-def _depth(scene) -> float:
-    top = max(b.upper[-1] for b in scene.fluid_blocks)
-    return top - scene.container.lower[-1]
-
-
 def summarise(run_dir: Path, scene) -> dict:
     """What one run's probes say: maximum run-up (R/d, time) and crest height at each gauge
     (above still water, over d)."""
@@ -62,7 +57,8 @@ def summarise(run_dir: Path, scene) -> dict:
         pr = read_probes(run_dir / "probes.csv")
     except (OSError, ValueError):
         return out
-    d = _depth(scene)
+    from .runner import fluid_height
+    d = fluid_height(scene)
     if "runup" in pr and np.isfinite(pr["runup"]).any():
         k = int(np.nanargmax(pr["runup"]))
         out.update(R_over_d=(pr["runup"][k] - d) / d, t_runup=pr["t"][k])
