@@ -99,6 +99,16 @@ class Fields:
         self.body_u = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
         self.body_a = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
         self.body_step = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        # rotating solids (rigid.py): flag, pivot now and before the step, rotation from the
+        # reference configuration and this step's increment, angular velocity and acceleration
+        nb = self.max_obstacles + 1
+        self.body_rot = ti.field(ti.i32, shape=nb)
+        self.body_c = ti.Vector.field(dim, float, shape=nb)
+        self.body_c_old = ti.Vector.field(dim, float, shape=nb)
+        self.body_R = ti.Matrix.field(dim, dim, float, shape=nb)
+        self.body_dR = ti.Matrix.field(dim, dim, float, shape=nb)
+        self.body_w = ti.Vector.field(3, float, shape=nb)
+        self.body_al = ti.Vector.field(3, float, shape=nb)
         self.open_top = ti.field(ti.i32, shape=())
 
     def set_parameters(self, h0: float, weight: str, mode: str):

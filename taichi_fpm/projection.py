@@ -13,6 +13,7 @@ Why each wall and surface rule is there: docs/solver-notes.md.
 import taichi as ti
 
 from .mls import pair_weight
+from .rigid import acceleration_at, from_box_frame, to_box_frame, velocity_at
 
 from .fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN,
                      ROW_NONE,
@@ -39,24 +40,27 @@ class Projection:
     @ti.func
     def wall_distance(self, x):
         """Signed distance to the nearest wall (positive in the fluid), the unit normal
-        pointing into the fluid there, and the solid it belongs to (0 container, b obstacle)."""
+        pointing into the fluid there, and the solid it belongs to (0 container, b obstacle).
+        A rotating solid's box is tested in its own frame (rigid.py), the normal turned back."""
         lo, hi = self.f.box_lo[0], self.f.box_hi[0]
+        y = to_box_frame(self.f, 0, x)
         d = 1e30
         body = 0
         n = ti.Vector.zero(float, self.dim)
         for a in ti.static(range(self.dim)):
-            if x[a] - lo[a] < d:
-                d = x[a] - lo[a]
+            if y[a] - lo[a] < d:
+                d = y[a] - lo[a]
                 n = ti.Vector.zero(float, self.dim)
                 n[a] = 1.0
-            if (a < self.dim - 1 or self.f.open_top[None] == 0) and hi[a] - x[a] < d:
-                d = hi[a] - x[a]
+            if (a < self.dim - 1 or self.f.open_top[None] == 0) and hi[a] - y[a] < d:
+                d = hi[a] - y[a]
                 n = ti.Vector.zero(float, self.dim)
                 n[a] = -1.0
+        n = from_box_frame(self.f, 0, n)
         for b in range(1, self.f.n_obstacles[None] + 1):
             c = 0.5 * (self.f.box_lo[b] + self.f.box_hi[b])
             h = 0.5 * (self.f.box_hi[b] - self.f.box_lo[b])
-            r = x - c
+            r = to_box_frame(self.f, b, x) - c
             q = ti.abs(r) - h
             qp = ti.max(q, 0.0)
             db = qp.norm()
@@ -71,7 +75,7 @@ class Projection:
                         nb[a] = ti.math.sign(r[a])
             if db < d:
                 d = db
-                n = nb
+                n = from_box_frame(self.f, b, nb)
                 body = b
         return d, n, body
 
@@ -85,7 +89,7 @@ class Projection:
             d, n, b = self.wall_distance(x)
             if d < guard * (1.0 - 1e-9):   # the first lattice row sits at 0.5 dx exactly
                 x += (guard - d) * n
-                vn = (v - self.f.body_u[b]).dot(n)
+                vn = (v - velocity_at(self.f, b, x)).dot(n)
                 if vn < 0.0:
                     v -= vn * n
                 hit = 1
@@ -94,13 +98,20 @@ class Projection:
     @ti.kernel
     def move_walls(self):
         """Prescribed motion: every wall and dummy particle moves with its solid by this step's
-        displacement and takes its velocity (the walls at t^{n+1}, before the fluid moves)."""
+        displacement and takes its velocity (the walls at t^{n+1}, before the fluid moves); a
+        rotating solid turns about its pivot, normals with it."""
         for i in range(self.f.n[None]):
             k = self.f.state[i].kind
             if k == WALL or k == DUMMY:
                 b = self.f.state[i].body
-                self.f.state[i].x += self.f.body_step[b]
-                self.f.state[i].v = self.f.body_u[b]
+                if self.f.body_rot[b]:
+                    dR = self.f.body_dR[b]
+                    self.f.state[i].x = self.f.body_c[b] + dR @ (self.f.state[i].x
+                                                                  - self.f.body_c_old[b])
+                    self.f.state[i].normal = dR @ self.f.state[i].normal
+                else:
+                    self.f.state[i].x += self.f.body_step[b]
+                self.f.state[i].v = velocity_at(self.f, b, self.f.state[i].x)
 
     @ti.kernel
     def advect(self, dt: float, guard: float):
@@ -139,7 +150,8 @@ class Projection:
             if self.f.state[i].kind == WALL:
                 n = self.f.state[i].normal
                 b = self.f.state[i].body
-                uw = self.f.body_u[b] + dt * (f - self.f.body_a[b])
+                xw = self.f.state[i].x
+                uw = velocity_at(self.f, b, xw) + dt * (f - acceleration_at(self.f, b, xw))
                 un = n.dot(uw)
                 avg = ti.Vector.zero(float, self.dim)
                 ws = 0.0
@@ -200,7 +212,7 @@ class Projection:
             elif kind == WALL:
                 if self.f.active[i] and extrapolate:
                     row = ROW_EXTRAPOLATED
-                    acc = f - self.f.body_a[self.f.state[i].body]
+                    acc = f - acceleration_at(self.f, self.f.state[i].body, self.f.state[i].x)
                     ws = 0.0
                     for k in range(self.f.nnbr[i]):
                         j = self.f.nbr[i, k]
@@ -212,7 +224,8 @@ class Projection:
                         rhs /= ws
                 elif self.f.active[i] and self.f.stencil[i] != STENCIL_NONE:
                     row = ROW_NEUMANN
-                    rhs = rho * self.f.state[i].normal.dot(f - self.f.body_a[self.f.state[i].body])
+                    rhs = rho * self.f.state[i].normal.dot(
+                        f - acceleration_at(self.f, self.f.state[i].body, self.f.state[i].x))
                 else:
                     self.f.diag[D_DRY] += 1.0
             self.f.row[i] = row
@@ -254,7 +267,7 @@ class Projection:
                 else:
                     ti.atomic_max(self.f.diag[D_UMAX], speed)
             elif kind == WALL:
-                self.f.state[i].v = self.f.body_u[self.f.state[i].body]
+                self.f.state[i].v = velocity_at(self.f, self.f.state[i].body, self.f.state[i].x)
 
     # -- particle shifting (METHOD.md §4) ---------------------------------------------------
     @ti.kernel

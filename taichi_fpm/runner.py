@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from . import backend, checkpoint, metadata
+from .bodies import TankFrame
 from .fields import ESCAPED, FLUID, WALL
 from .probes import (ProbeWriter, connected_fluid, front_position, pressure_at, residual_height,
                      runup, wave_gauge)
@@ -118,14 +119,15 @@ def probe_names(scene: Scene) -> list[str]:
             + [f"p_{k}" for k in range(len(o.pressure_points))])
 
 
-def probe_values(scene: Scene, state: dict, shift=None) -> dict:
-    """The probe row of one state (positions of particle centres, m).  ``shift``: the tank's
-    displacement now (gauges, run-up wall and pressure points move with the tank)."""
+def probe_values(scene: Scene, state: dict, frame=None) -> dict:
+    """The probe row of one state (positions of particle centres, m).  ``frame``: the tank's
+    :class:`~taichi_fpm.bodies.TankFrame` now: gauges, the run-up wall and pressure points are
+    tank-fixed points (in a rolling tank the gauges read along the vertical through them)."""
     x, kind = state["x"], state["kind"]
     fluid = kind == FLUID
     dx = scene.discretisation.dx
-    shift = np.zeros(scene.dimension) if shift is None else np.asarray(shift, float)
-    lo = np.asarray(scene.container.lower) + shift
+    frame = TankFrame(np.zeros(scene.dimension)) if frame is None else frame
+    lo = frame.to_world(np.asarray(scene.container.lower, float))
     speed = np.linalg.norm(state["v"][fluid], axis=1) if fluid.any() else np.zeros(0)
     surf = fluid & (state["surface"] != 0)
     body = connected_fluid(x, dx, mask=fluid)     # once for every probe of the row
@@ -136,19 +138,26 @@ def probe_values(scene: Scene, state: dict, shift=None) -> dict:
         "max_speed": float(np.nanmax(speed)) if speed.size else float("nan"),
         "surface_level": float(x[surf, -1].mean()) if surf.any() else float("nan"),
         # the fluid's centre of mass along x in the tank's frame (sloshing: its period)
-        "centroid_x": float(x[fluid, 0].mean() - shift[0]) if fluid.any() else float("nan"),
+        "centroid_x": (float(frame.to_tank(x[fluid].mean(axis=0))[0]) if fluid.any()
+                       else float("nan")),
     }
     o = scene.output
-    if o.gauges or o.runup:
-        for g in o.gauges:
-            row[f"gauge_{g:g}"] = wave_gauge(x, body, g + shift[0], dx, floor=lo[-1],
-                                             min_neighbours=0)
-        if o.runup:
-            row["runup"] = runup(x, body, scene.container.upper[0] + shift[0], dx,
-                                 floor=lo[-1], min_neighbours=0)
+
+    def floor_point(xt):
+        """World position of the tank-fixed floor point below tank x = xt."""
+        pt = np.array(scene.container.lower, float)
+        pt[0] = xt
+        return frame.to_world(pt)
+
+    for g in o.gauges:
+        at = floor_point(g)
+        row[f"gauge_{g:g}"] = wave_gauge(x, body, at[0], dx, floor=at[-1], min_neighbours=0)
+    if o.runup:
+        at = floor_point(scene.container.upper[0])
+        row["runup"] = runup(x, body, at[0], dx, floor=at[-1], min_neighbours=0)
     wet = (kind == FLUID) | ((kind == WALL) & (state["surface"] == 0))
     for k, pt in enumerate(o.pressure_points):
-        row[f"p_{k}"] = pressure_at(x, state["p"], wet, np.asarray(pt) + shift, scene.h0)
+        row[f"p_{k}"] = pressure_at(x, state["p"], wet, frame.to_world(pt), scene.h0)
     return row
 
 
@@ -361,7 +370,7 @@ class Outputs:
         fluid = st["kind"] == FLUID
         pv = None
         if due_probe:
-            pv = probe_values(self.scene, st, sim.bodies.displacement(0, t))
+            pv = probe_values(self.scene, st, sim.bodies.frame(0, t))
             self.probes.write(t, pv)
             self.next_p = max(self.next_p + 1, int(math.floor((t + eps) / self.pperiod)) + 1)
         img = None
@@ -374,7 +383,7 @@ class Outputs:
                 self.writer.append(img)
             self._fields(st, t)
             self.n_frames += 1
-            pv = pv or probe_values(self.scene, st, sim.bodies.displacement(0, t))
+            pv = pv or probe_values(self.scene, st, sim.bodies.frame(0, t))
             step_txt = (f"step {info.step:6d}  dt {info.dt:.2e}  umax {info.umax:.3g}  "
                         f"ppe {info.ppe.iterations} it  surface {info.surface}"
                         if info is not None else "initial state")

@@ -198,20 +198,37 @@ class Solver:
 class Motion:
     moves: str = key(kind="str", doc="what moves: 'tank' (the container with every obstacle) or "
                                      "'obstacle N' (N counts from 0 in the obstacles list)")
-    type: str = key(kind="str", choices=("piston_solitary", "sway", "table"),
+    type: str = key(kind="str", choices=("piston_solitary", "sway", "roll", "table"),
                     doc="piston_solitary: Goring's solitary-wave paddle (Eqs. 32-36); sway: "
-                        "A(t) sin(2 pi t/T + phase) with A ramped up linearly; table: a "
-                        "displacement time series from a CSV file")
-    axis: int = key(0, kind="int", nonneg=True, doc="direction of the motion (0 = x)")
+                        "A(t) sin(2 pi t/T + phase) with A ramped up linearly; roll: an angle "
+                        "A(t) sin(2 pi t/T + phase) about a pivot; table: a displacement or "
+                        "angle time series from a CSV file")
+    axis: int = key(0, kind="int", nonneg=True,
+                    doc="piston_solitary, sway, table of displacements: direction of the "
+                        "motion (0 = x)")
     height_ratio: float = key(None, kind="float", positive=True,
                               doc="piston_solitary: wave height over depth, H/d")
     depth: float = key(None, kind="float", positive=True, unit="m",
                        doc="piston_solitary: still-water depth d")
     amplitude: float = key(None, kind="float", unit="m", doc="sway: amplitude A_max")
-    period: float = key(None, kind="float", positive=True, unit="s", doc="sway: period T")
-    phase: float = key(0.0, kind="float", unit="rad", doc="sway: phase")
+    amplitude_deg: float = key(None, kind="float", unit="deg",
+                               doc="roll: angle amplitude (2D: counter-clockwise positive)")
+    period: float = key(None, kind="float", positive=True, unit="s",
+                        doc="sway, roll: period T")
+    phase: float = key(0.0, kind="float", unit="rad",
+                       doc="sway, roll: phase (a motion must start at its reference "
+                           "position, so a phase needs ramp_periods > 0)")
     ramp_periods: float = key(2.0, kind="float", nonneg=True,
-                              doc="sway: periods over which the amplitude ramps up from 0")
+                              doc="sway, roll: periods over which the amplitude ramps up from 0")
+    pivot: tuple = key(None, kind="vector", unit="m",
+                       doc="roll, table of angles: the point the body turns about (it moves "
+                           "with any translation of the same body)")
+    rotation_axis: tuple = key(None, kind="vector",
+                               doc="roll, table of angles, 3D only: the axis turned about "
+                                   "(right-hand rule); default -y, so that a positive angle "
+                                   "lifts +x as in 2D")
+    kind: str = key("displacement", kind="str", choices=("displacement", "angle"),
+                    doc="table: what the value column holds (an angle in degrees needs pivot)")
     start: float = key(0.0, kind="float", nonneg=True, unit="s",
                        doc="piston_solitary: time the paddle starts")
     file: str = key(None, kind="str", doc="table: CSV file (columns t, value; a header row), "
@@ -499,6 +516,12 @@ def _check_consistency(s: Scene):
             build_motion(m, s)
         except (ValueError, OSError) as e:
             raise SceneError(src, f"motions[{i}]", str(e)) from None
+    if s.motions:
+        from .bodies import scene_motions
+        try:
+            scene_motions(s)
+        except ValueError as e:
+            raise SceneError(src, "motions", str(e)) from None
     cam = s.output.camera
     if cam.position is not None and cam.target is not None and \
             math.dist(cam.position, cam.target) == 0.0:

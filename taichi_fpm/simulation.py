@@ -96,8 +96,7 @@ class Simulation:
         if s.container.open_top:
             hi[-1] += 3.0 * (self.geometry.hi - self.geometry.lo)[-1]
         if self.bodies:       # and wherever the tank goes
-            dlo, dhi = self.bodies.extent(2.0 * s.time.end)
-            lo, hi = lo + dlo, hi + dhi
+            lo, hi = self.bodies.extent(lo, hi, 2.0 * s.time.end)
         self.cells = CellList(self.f, cells_for_box(lo, hi, self.h0))
         self.cells.set_grid(lo, hi, self.h0 * (1.0 + 1e-6))  # f32 rounding never below h0
         self.stencils = Stencils(self.f)

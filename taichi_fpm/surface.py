@@ -20,6 +20,7 @@ import taichi as ti
 
 from .fields import DUMMY, FLUID, WALL, Fields
 from .mls import weight_terms
+from .rigid import to_box_frame
 
 
 def lattice_kernel_sum(dim: int, support_ratio: float, weight: str) -> float:
@@ -119,7 +120,8 @@ class SurfaceDetector:
         inside = 0
         for b in range(1, self.f.n_obstacles[None] + 1):
             if b != own:
-                q = ti.abs(x - 0.5 * (self.f.box_lo[b] + self.f.box_hi[b])) \
+                y = to_box_frame(self.f, b, x)
+                q = ti.abs(y - 0.5 * (self.f.box_lo[b] + self.f.box_hi[b])) \
                     - 0.5 * (self.f.box_hi[b] - self.f.box_lo[b])
                 if q.max() < -tol:
                     inside = 1

@@ -1,9 +1,11 @@
-"""Moving walls (taichi_fpm.bodies, motion.py in the solver): a slowly swayed tank carries its
-water along, and a coarse solitary wave from the piston paddle runs up the far wall.
+"""Moving walls (taichi_fpm.bodies, motion.py in the solver): a slowly rolled tank keeps its
+water level and hydrostatic, a slowly swayed tank carries its water along, and a coarse solitary wave from the piston paddle runs up the far wall.
 
 The run-up regression uses a 1.0 m tank (the wave meets the wall sooner than in the paper's
 2.25 m one) at dx = 15 mm, 10 particles over the depth; its tolerance is stated below.
 """
+import math
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,63 @@ from taichi_fpm.fields import FLUID, WALL
 from taichi_fpm.scene import SceneError, load_scene
 from taichi_fpm.simulation import Simulation
 from taichi_fpm.validation import su_mirie_runup
+
+
+def test_rolled_tank_keeps_its_water_level_and_hydrostatic():
+    """A tank rolled slowly about its floor centre (12 deg amplitude ramped over 2 s, period
+    4 s, so 6 deg at t = 1 s, turning at 0.052 rad/s): the walls follow the rotation exactly,
+    the water stays inside the turned tank, its surface stays level in the world frame and
+    the pressure hydrostatic below it."""
+    sc = load_scene("scenes/hydrostatic_tank.yaml",
+                    ["discretisation.dx=0.02", "time.dt_max=0.002",
+                     "motions=[{moves: tank, type: roll, amplitude_deg: 12.0, period: 4.0, "
+                     "ramp_periods: 0.5, pivot: [0.2, 0.0]}]",
+                     "output.pressure_points=[[0.05, 0.05], [0.35, 0.05]]"])
+    sim = Simulation(sc, log=lambda m: None)
+    st0 = sim.state()
+    while sim.t < 1.0 - 1e-9:
+        sim.step()
+    st = sim.state()
+    roll = sim.bodies.rotation[0]
+    assert math.degrees(roll.angle(sim.t)) == pytest.approx(6.0, rel=1e-9)
+
+    def walls(s):
+        w = s["kind"] == WALL
+        o = np.argsort(s["id"][w])
+        return s["x"][w][o], s["v"][w][o], s["normal"][w][o]
+    x0, _, n0 = walls(st0)
+    x, v, n = walls(st)
+    # rigid: positions, velocities (omega x r) and normals, to rounding over 500 steps
+    assert np.abs(x - roll.transform(x0, sim.t)).max() < 1e-12
+    assert np.abs(v - roll.point_velocity(x, sim.t)).max() < 1e-12
+    assert np.abs(n - n0 @ roll.rotation_matrix(sim.t).T).max() < 1e-12
+    fl = st["kind"] == FLUID
+    frame = sim.bodies.frame(0, sim.t)
+    xt = frame.to_tank(st["x"][fl])
+    lo, hi = np.array(sc.container.lower), np.array(sc.container.upper)
+    guard = sc.discretisation.wall_guard * sc.discretisation.dx
+    assert min((xt - lo).min(), (hi[0] - xt[:, 0]).min()) >= guard * (1 - 1e-9)
+    # level surface: the tank is tilted by tan 6 deg = 0.105; the water by < a tenth of that
+    # (measured 0.002 at dx = 10 mm)
+    surf = fl & (st["surface"] != 0)
+    slope = np.polyfit(st["x"][surf][:, 0], st["x"][surf][:, 1], 1)[0]
+    assert abs(slope) < 0.0105, slope
+    # hydrostatic below the mean surface level.  The walls' angular acceleration (0.26 rad/s^2
+    # at r <= 0.25 m) drives a dynamic pressure of order rho alpha r L = 20 Pa, 1 % of
+    # rho g h: that is the bound (measured 0.19 % RMS at dx = 10 mm)
+    rho, g, h = 1000.0, 9.81, 0.2
+    eta = st["x"][surf][:, 1].mean()
+    inner = fl & (st["surface"] == 0)
+    err = st["p"][inner] - rho * g * (eta - st["x"][inner][:, 1])
+    assert np.sqrt(np.mean(err ** 2)) < 0.01 * rho * g * h
+    # the tank-fixed pressure points: their difference is rho g times their height
+    # difference in the world frame (307.6 Pa here), to the same 20 Pa
+    from taichi_fpm.runner import probe_values
+    pv = probe_values(sc, st, frame)
+    pts = frame.to_world(np.array(sc.output.pressure_points))
+    expected = rho * g * (pts[1, 1] - pts[0, 1])
+    assert expected == pytest.approx(307.6, abs=0.1)
+    assert pv["p_0"] - pv["p_1"] == pytest.approx(expected, abs=20.0)
 
 
 def test_swayed_tank_carries_its_water():
@@ -77,11 +136,24 @@ def test_solitary_wave_runs_up_the_wall(tmp_path):
     ("{moves: lid, type: sway, amplitude: 0.01, period: 1.0}", "'tank' or 'obstacle N'"),
     ("{moves: tank, type: sway, amplitude: 0.01, period: 1.0, axis: 2}", "axis 2"),
     ("{moves: tank, type: table, file: missing.csv}", "missing.csv"),
+    # the tank is built at the reference position: a motion must start there
+    ("{moves: tank, type: sway, amplitude: 0.01, period: 1.0, phase: 1.0, ramp_periods: 0}",
+     "from its reference position"),
+    ("{moves: tank, type: roll, amplitude_deg: 5, period: 1.0}", "pivot"),
+    ("{moves: tank, type: roll, amplitude_deg: 5, period: 1.0, pivot: [0.2, 0],"
+     " rotation_axis: [0, 0, 1]}", "rotation_axis"),
 ])
 def test_bad_motions_are_refused(motion, msg):
     with pytest.raises(SceneError, match=msg) as e:
         load_scene("scenes/hydrostatic_tank.yaml", [f"motions=[{motion}]"])
     assert "motions[0]" in str(e.value)
+
+
+def test_a_body_rotates_once():
+    roll = "{moves: tank, type: roll, amplitude_deg: 5, period: 1.0, pivot: [0.2, 0]}"
+    with pytest.raises(SceneError, match="one rotation only") as e:
+        load_scene("scenes/hydrostatic_tank.yaml", [f"motions=[{roll}, {roll}]"])
+    assert "motions[1]" in str(e.value)
 
 
 @pytest.mark.slow   # 35 s; resume is covered bitwise in test_outputs.py, this adds the moving tank
