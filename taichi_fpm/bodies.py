@@ -75,6 +75,21 @@ class MovingBodies:
                               for t in np.linspace(0.0, t_end, samples)])
         return np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
 
+    def top_speed(self, t_end: float, samples: int = 4001) -> float:
+        """The largest wall speed over [0, t_end] (a rotation's at the container's farthest
+        corner from its pivot)."""
+        ts = np.linspace(0.0, t_end, samples)
+        top = 0.0
+        for b in self.moving:
+            u = np.array([np.linalg.norm(self.kinematics(b, t)[0]) for t in ts])
+            m = self.rotation.get(b)
+            if m is not None:
+                reach = max(np.linalg.norm(c - m.pivot) for c in (self.lo0[0], self.hi0[0]))
+                reach = max(reach, float(np.linalg.norm(self.hi0[0] - self.lo0[0])))
+                u = u + np.abs(np.array([float(m.angular_velocity(t)) for t in ts])) * reach
+            top = max(top, float(u.max()))
+        return top
+
     def _omega(self, m, rate: float) -> list:
         """A rate about the rotation axis as a 3-vector (2D: about +z)."""
         return [0.0, 0.0, rate] if self.dim == 2 else (rate * m.axis).tolist()

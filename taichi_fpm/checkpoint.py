@@ -28,7 +28,7 @@ def save(path, sim, runner: dict, parameters: dict) -> None:
     from .fields import read_state
     st = read_state(sim.f)
     meta = {"format": FORMAT, "t": sim.t, "step": sim.step_count, "dt": sim.dt,
-            "escaped": sim.escaped, "retries": sim.retries, "timings": dict(sim.timings),
+            "escaped": sim.escaped, "too_fast": sim.too_fast, "retries": sim.retries, "timings": dict(sim.timings),
             "n_ref": sim.n_ref,
             "dimension": sim.dim, "runner": runner, "parameters": parameters}
     path = Path(path)
@@ -78,6 +78,7 @@ def restore(sim, ck: dict) -> None:
                ids=ck["id"], anchor=ck["anchor"], body=ck["body"])
     sim.t, sim.step_count, sim.dt = float(meta["t"]), int(meta["step"]), float(meta["dt"])
     sim.escaped, sim.retries = int(meta["escaped"]), int(meta["retries"])
+    sim.too_fast = int(meta.get("too_fast", 0))
     sim.n_ref = meta.get("n_ref")
     sim.bodies.start(sim.t)
     sim.timings.update(meta["timings"])

@@ -15,13 +15,12 @@ import taichi as ti
 from .mls import pair_weight
 from .rigid import acceleration_at, from_box_frame, to_box_frame, velocity_at
 
-from .fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN,
-                     ROW_NONE,
-                     STENCIL_NONE, STENCIL_QUADRATIC, WALL, Fields)
+from .fields import (DUMMY, ESCAPED, FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR,
+                     ROW_NEUMANN, ROW_NONE, STENCIL_NONE, STENCIL_QUADRATIC, WALL, Fields)
 
 # slots of Fields.diag
 D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, \
-    D_DRY, D_NAN, D_NAN_AT, D_SHIFT_MAX, D_COLLISIONS = range(12)
+    D_DRY, D_NAN, D_NAN_AT, D_SHIFT_MAX, D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED = range(15)
 
 
 @ti.data_oriented
@@ -268,6 +267,31 @@ class Projection:
                     ti.atomic_max(self.f.diag[D_UMAX], speed)
             elif kind == WALL:
                 self.f.state[i].v = velocity_at(self.f, self.f.state[i].body, self.f.state[i].x)
+
+    @ti.kernel
+    def exclude_fast(self, limit: float):
+        """Fluid faster than ``limit`` leaves the flow as ESCAPED (frozen, out of every
+        neighbour list), and the max speed is taken again over the rest: one kicked particle
+        must not set Eq. 30's dt for the whole run.  Counted in D_FAST, the smallest id and
+        its speed in D_FAST_AT / D_FAST_SPEED (reproducible logs)."""
+        self.f.diag[D_FAST] = 0.0
+        self.f.diag[D_FAST_AT] = 2147483647.0
+        self.f.diag[D_UMAX] = 0.0
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID and self.f.state[i].v.norm() > limit:
+                self.f.diag[D_FAST] += 1.0
+                ti.atomic_min(self.f.diag[D_FAST_AT], ti.cast(self.f.state[i].id, float))
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                speed = self.f.state[i].v.norm()
+                if speed > limit:
+                    if ti.cast(self.f.state[i].id, float) == self.f.diag[D_FAST_AT]:
+                        self.f.diag[D_FAST_SPEED] = speed
+                    self.f.state[i].kind = ESCAPED
+                    self.f.state[i].v = ti.Vector.zero(float, self.dim)
+                    self.f.state[i].p = 0.0
+                elif speed < 1e30:
+                    ti.atomic_max(self.f.diag[D_UMAX], speed)
 
     # -- particle shifting (METHOD.md §4) ---------------------------------------------------
     @ti.kernel

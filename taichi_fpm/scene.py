@@ -192,6 +192,11 @@ class Solver:
     retries: int = key(3, kind="int", nonneg=True,
                        doc="a step whose pressure solve does not converge is redone with half "
                            "the dt, at most this many times; then the run stops")
+    max_speed: float = key(None, kind="float", nonneg=True, unit="m/s",
+                           doc="fluid faster than this leaves the flow (kind escaped, frozen, "
+                               "logged and counted), so that one kicked particle does not set "
+                               "the dt of the whole run; default 10 (sqrt(2 g H) + the walls' "
+                               "top speed), H the container height; 0 = never")
 
 
 @dataclass

@@ -25,6 +25,7 @@ from .neighbours import CellList, cells_for_box
 from .ppe import PressureRows
 from .projection import (D_BALLISTIC, D_DRY, D_FALLBACK, D_NAN, D_NINTERIOR,
                          D_NSUM, D_PENETRATION, D_SHIFT_MAX, D_SURFACE, D_UMAX, D_COLLISIONS,
+                         D_FAST, D_FAST_AT, D_FAST_SPEED,
                          Projection)
 from .scene import Scene, default_capacity
 from .surface import SurfaceDetector, lattice_kernel_sum
@@ -52,6 +53,9 @@ class StepInfo:
     nan: int = 0
     retries: int = 0
     escaped: int = 0
+    fast: int = 0          # fluid faster than solver.max_speed, removed in this step
+    fast_id: int = -1
+    fast_speed: float = 0.0
     timings: dict = field(default_factory=dict)
 
     def record(self) -> dict:
@@ -60,7 +64,8 @@ class StepInfo:
                 "surface": self.surface, "fallback": self.fallback, "ballistic": self.ballistic,
                 "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
                 "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
-                "collisions": self.collisions, "retries": self.retries, "escaped": self.escaped}
+                "collisions": self.collisions, "retries": self.retries, "escaped": self.escaped,
+                "too_fast": self.fast}
 
 
 PHASES = ("advect", "neighbours", "stencils", "ppe", "project")
@@ -124,6 +129,8 @@ class Simulation:
         self.n_ref = None      # reference kernel sum of the volume correction
         self.retries = 0      # steps redone with a smaller dt
         self.escaped = 0      # fluid particles that left the grid (kept, kind ESCAPED)
+        self.too_fast = 0     # of them, those faster than solver.max_speed
+        self.speed_limit = self._speed_limit()
 
     def _set_geometry(self):
         f, geo = self.f, self.geometry
@@ -134,6 +141,17 @@ class Simulation:
         f.open_top[None] = int(geo.open_top)
 
     # -- time step size (Eqs. 30-31) ----------------------------------------------------------
+    def _speed_limit(self) -> float:
+        """solver.max_speed, or 10 (sqrt(2 g H) + the walls' top speed): a particle with 100
+        times the energy of the largest fall the tank allows is a numerical kick, not flow
+        (impact jets reach a few times the impact speed)."""
+        v = self.scene.solver.max_speed
+        if v is not None:
+            return float(v)
+        H = float((self.geometry.hi - self.geometry.lo)[-1])
+        walls = self.bodies.top_speed(self.scene.time.end) if self.bodies else 0.0
+        return 10.0 * (math.sqrt(2.0 * float(np.linalg.norm(self.g)) * H) + walls)
+
     def next_dt(self, umax: float) -> float:
         tm = self.scene.time
         dt = tm.dt_max
@@ -183,6 +201,13 @@ class Simulation:
         if escaped:
             self.escaped += escaped
             self._report_escape(escaped, info)
+        if info.fast:
+            self.escaped += info.fast
+            self.too_fast += info.fast
+            self.log(f"warning: step {info.step}, t = {info.t:.5f} s: {info.fast} fluid "
+                     f"particle(s) faster than solver.max_speed = {self.speed_limit:.3g} m/s "
+                     f"(e.g. id {info.fast_id} at {info.fast_speed:.4g} m/s) left the flow; "
+                     f"kept, frozen, as 'escaped' ({self.escaped} in all)")
         self.t, self.step_count, self.dt = self.t + dt, self.step_count + 1, next_dt
         self._in_step = False
         info.step, info.t, info.escaped = self.step_count, self.t, self.escaped
@@ -229,6 +254,8 @@ class Simulation:
         t4 = clock()
         self.proj.project(dt, self.rho, self._g3, int(sc.solver.clamp_negative),
                           sc.free_surface.min_support)
+        if self.speed_limit > 0:
+            self.proj.exclude_fast(self.speed_limit)
         if sc.shifting.enabled:
             umax_now = self.f.diag[D_UMAX]
             self.proj.shift(sc.shifting.coefficient, umax_now * dt, sc.shifting.limit * self.dx,
@@ -250,6 +277,9 @@ class Simulation:
                         mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.n0),
                         shift_max=float(diag[D_SHIFT_MAX]),
                         collisions=int(diag[D_COLLISIONS]) // 2, nan=int(diag[D_NAN]))
+        if self.speed_limit > 0 and diag[D_FAST]:
+            info.fast, info.fast_id = int(diag[D_FAST]), int(diag[D_FAST_AT])
+            info.fast_speed = float(diag[D_FAST_SPEED])
         return info, escaped
 
     def _n_reference(self) -> float:
@@ -340,5 +370,6 @@ class Simulation:
         """Particle counts: fluid (still in the flow), escaped, wall and dummy."""
         P = self.particles
         fluid = P.count(FLUID)
-        return {"fluid": fluid - self.escaped, "escaped": self.escaped, "wall": P.count(WALL),
+        return {"fluid": fluid - self.escaped, "escaped": self.escaped,
+                "too_fast": self.too_fast, "wall": P.count(WALL),
                 "dummy": P.n - fluid - P.count(WALL)}

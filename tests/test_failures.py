@@ -108,8 +108,28 @@ def test_escaped_particle_is_kept_counted_and_reported():
     assert sim.escaped == 1 and len(sim.state()["x"]) == 428
 
 
+def test_kicked_particle_leaves_the_flow_and_does_not_set_dt():
+    # the tank is 0.3 m high: the default limit is 10 sqrt(2 g 0.3) = 24.3 m/s
+    sim, logs = tank()
+    assert sim.speed_limit == pytest.approx(10 * (2 * 9.81 * 0.3) ** 0.5)
+    sim.step()
+    k, pid = fluid_index(sim, top=False)
+    sim.f.state.v[k] = [0.0, 60.0]
+    info = sim.step()
+    assert info.fast == 1 and info.fast_id == pid and info.fast_speed > sim.speed_limit
+    assert sim.counts()["too_fast"] == 1 and sim.counts()["escaped"] == 1
+    assert any(f"id {pid}" in m and "faster than solver.max_speed" in m for m in logs)
+    # the rest of the flow sets dt (the kick, 6 cm through the water in one step, stirs its
+    # neighbours to ~5 m/s: below the limit, so they stay)
+    assert info.umax < sim.speed_limit and sim.dt == sim.next_dt(info.umax)
+    st = sim.state()
+    assert st["kind"][np.flatnonzero(st["id"] == pid)[0]] == ESCAPED
+    sim.step()
+    assert sim.escaped == 1
+
+
 def test_divergence_names_the_fastest_particle():
-    sim, _ = tank("time.dt_min=5e-4")
+    sim, _ = tank("time.dt_min=5e-4", "solver.max_speed=0")
     k, pid = fluid_index(sim)
     sim.f.state.v[k] = [0.0, 20.0]
     with pytest.raises(SimulationError, match=r"fell below time\.dt_min") as e:
