@@ -144,9 +144,11 @@ class FreeSurface:
                             doc="fluid is also surface if the cone of this half-angle pointing "
                                 "away from its neighbours' centroid holds no neighbour within "
                                 "h0 (films on walls, whose kernel sum the wall fills); 0 = off")
-    cone_directions: str = key("normal", kind="str", choices=("normal", "all"),
-                               doc="directions of the empty-cone test: normal = -m only; all = "
-                                   "also the 3^d - 1 axis and diagonal directions")
+    cone_directions: str = key("normal", kind="str", choices=("normal", "fluid", "all"),
+                               doc="directions of the empty-cone test: normal = -m only; "
+                                   "fluid = also away from the fluid neighbours alone (fluid "
+                                   "on top of a layer between walls); all = also the 3^d - 1 "
+                                   "axis and diagonal directions")
     min_wet: int = key(6, kind="int", nonneg=True,
                        doc="a wall particle with fewer fluid neighbours is dry")
 

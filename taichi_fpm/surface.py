@@ -55,12 +55,14 @@ class SurfaceDetector:
         self.cone = ti.field(float, shape=())   # cos of the empty-cone half-angle; -2 = off
         self.cone[None] = -2.0
         self.cone_all = ti.field(ti.i32, shape=())  # also the lattice directions
+        self.cone_fluid = ti.field(ti.i32, shape=())  # also away from the fluid neighbours
 
     def configure(self, n0, beta, sparse, asymmetry, min_wet, strong=1e30, cone_angle=0.0,
                   cone_directions="normal"):
         import math
         self.cone[None] = math.cos(math.radians(cone_angle)) if cone_angle > 0 else -2.0
         self.cone_all[None] = int(cone_directions == "all")
+        self.cone_fluid[None] = int(cone_directions == "fluid")
         self.n0[None], self.beta[None], self.sparse[None] = n0, beta, sparse
         self.strong[None] = strong if strong > 0 else 1e30
         self.asym[None], self.min_wet[None] = asymmetry, min_wet
@@ -84,6 +86,7 @@ class SurfaceDetector:
         h0 = self.f.h0[None]
         s = 0.0
         m = ti.Vector.zero(float, self.dim)
+        mf = ti.Vector.zero(float, self.dim)    # m over the fluid neighbours only
         g = ti.Vector.zero(float, self.dim)
         nfluid = 0
         xi = self.f.state[i].x
@@ -97,6 +100,7 @@ class SurfaceDetector:
                 g += -wq * r / (h0 * h0)
                 if self.f.state[j].kind == FLUID and j != i:
                     nfluid += 1
+                    mf += w * r
         a = m.norm() / (h0 * ti.max(s, 1e-30))
         n0 = self.n0[None]
         surf = 0
@@ -109,6 +113,10 @@ class SurfaceDetector:
                     surf = self.empty_cone(i, -m / m.norm())
                 if surf == 0 and self.cone_all[None]:
                     surf = self.empty_lattice_cone(i)
+                # a particle on top of fluid between walls (the front at a barrier, in a
+                # corner): the walls tilt -m sideways, the fluid alone points to the gap
+                if surf == 0 and self.cone_fluid[None] and mf.norm() > 1e-3 * h0 * s:
+                    surf = self.empty_cone(i, -mf / mf.norm())
         return s, g, surf, nfluid
 
     @ti.func
