@@ -218,9 +218,14 @@ def _validate_sloshing(scene, pr, out):
     m = next(m for m in scene.motions if m.type == "sway")
     for name in (n for n in pr if n.startswith("p_")):
         pt = scene.output.pressure_points[int(name[2:])]
-        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {m.period:g} s")
-        for k, t, p in peaks_per_period(pr["t"], pr[name], m.period):
-            print(f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s")
+        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {m.period:g} s "
+              f"(and the 99th percentile of the probe samples in it: a peak far above it is a "
+              f"single-step impact spike)")
+        t_all, p_all = np.asarray(pr["t"]), np.asarray(pr[name])
+        for k, t, p in peaks_per_period(t_all, p_all, m.period):
+            sel = (t_all >= k * m.period) & (t_all < (k + 1) * m.period) & np.isfinite(p_all)
+            print(f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s   "
+                  f"99th percentile {np.percentile(p_all[sel], 99):8.1f} Pa")
     try:
         steps = [json.loads(s) for s in (out / "steps.jsonl").read_text().splitlines()]
     except OSError:
