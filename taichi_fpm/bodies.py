@@ -11,6 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 
+def _box_corners(lo, hi) -> np.ndarray:
+    """The 2^d corners of the box [lo, hi]."""
+    d = len(lo)
+    return np.array([[hi[a] if (c >> a) & 1 else lo[a] for a in range(d)] for c in range(2 ** d)])
+
+
 class TankFrame:
     """The rigid map of a solid at one time: x = c + R (x_ref - p), c = p + d (probes read
     tank-fixed points through it)."""
@@ -69,9 +75,7 @@ class MovingBodies:
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         if 0 not in self.moving:
             return lo, hi
-        corners = np.array([[hi[a] if (c >> a) & 1 else lo[a] for a in range(self.dim)]
-                            for c in range(2 ** self.dim)])
-        pts = np.concatenate([self.frame(0, t).to_world(corners)
+        pts = np.concatenate([self.frame(0, t).to_world(_box_corners(lo, hi))
                               for t in np.linspace(0.0, t_end, samples)])
         return np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
 
@@ -84,11 +88,13 @@ class MovingBodies:
             u = np.array([np.linalg.norm(self.kinematics(b, t)[0]) for t in ts])
             m = self.rotation.get(b)
             if m is not None:
-                reach = max(np.linalg.norm(c - m.pivot) for c in (self.lo0[0], self.hi0[0]))
-                reach = max(reach, float(np.linalg.norm(self.hi0[0] - self.lo0[0])))
+                reach = max(float(np.linalg.norm(c - m.pivot)) for c in self._corners(b))
                 u = u + np.abs(np.array([float(m.angular_velocity(t)) for t in ts])) * reach
             top = max(top, float(u.max()))
         return top
+
+    def _corners(self, b: int) -> np.ndarray:
+        return _box_corners(self.lo0[b], self.hi0[b])
 
     def _omega(self, m, rate: float) -> list:
         """A rate about the rotation axis as a 3-vector (2D: about +z)."""
@@ -190,4 +196,13 @@ def scene_motions(scene) -> list:
             if turned & set(bodies):
                 raise ValueError(f"motions[{i}]: a body can have one rotation only")
             turned |= set(bodies)
+    # a translation of some of the bodies a rotation turns would stay in world axes while
+    # they turn (a paddle's stroke in a rolling tank): not supported
+    for i, (bodies, motion) in enumerate(out):
+        for j, (rbodies, rot) in enumerate(out):
+            if not motion.is_rotation and rot.is_rotation and set(bodies) & set(rbodies) \
+                    and not set(rbodies) <= set(bodies):
+                raise ValueError(f"motions[{i}]: it translates part of what motions[{j}] "
+                                 "turns (a paddle in a rolling tank); its stroke would stay "
+                                 "in world axes, which is not supported")
     return out

@@ -147,7 +147,7 @@ def cmd_validate(args) -> int:
     kinds = {m.type for m in scene.motions}
     if "piston_solitary" in kinds:
         _validate_wave(scene, pr)
-    elif "sway" in kinds or "table" in kinds:
+    elif kinds & {"sway", "roll", "table"}:
         _validate_sloshing(scene, pr, out)
     elif any(b.surface_amplitude for b in scene.fluid_blocks):
         _validate_free_sloshing(scene, pr)
@@ -215,15 +215,16 @@ def _validate_sloshing(scene, pr, out):
     import json
     import numpy as np
     from .validation import peaks_per_period
-    m = next(m for m in scene.motions if m.type == "sway")
+    m = next((m for m in scene.motions if m.type in ("sway", "roll")), None)
+    period = m.period if m is not None else float(pr["t"][-1])   # a table: the whole run
     for name in (n for n in pr if n.startswith("p_")):
         pt = scene.output.pressure_points[int(name[2:])]
-        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {m.period:g} s "
+        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {period:g} s "
               f"(and the 99th percentile of the probe samples in it: a peak far above it is a "
               f"single-step impact spike)")
         t_all, p_all = np.asarray(pr["t"]), np.asarray(pr[name])
-        for k, t, p in peaks_per_period(t_all, p_all, m.period):
-            sel = (t_all >= k * m.period) & (t_all < (k + 1) * m.period) & np.isfinite(p_all)
+        for k, t, p in peaks_per_period(t_all, p_all, period):
+            sel = (t_all >= k * period) & (t_all < (k + 1) * period) & np.isfinite(p_all)
             print(f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s   "
                   f"99th percentile {np.percentile(p_all[sel], 99):8.1f} Pa")
     try:

@@ -107,7 +107,8 @@ class Projection:
                     dR = self.f.body_dR[b]
                     self.f.state[i].x = self.f.body_c[b] + dR @ (self.f.state[i].x
                                                                   - self.f.body_c_old[b])
-                    self.f.state[i].normal = dR @ self.f.state[i].normal
+                    n = dR @ self.f.state[i].normal
+                    self.f.state[i].normal = n / ti.max(n.norm(), 1e-30)   # no f32 drift
                 else:
                     self.f.state[i].x += self.f.body_step[b]
                 self.f.state[i].v = velocity_at(self.f, b, self.f.state[i].x)
@@ -278,13 +279,14 @@ class Projection:
         self.f.diag[D_FAST_AT] = 2147483647.0
         self.f.diag[D_UMAX] = 0.0
         for i in range(self.f.n[None]):
-            if self.f.state[i].kind == FLUID and self.f.state[i].v.norm() > limit:
+            sp = self.f.state[i].v.norm()
+            if self.f.state[i].kind == FLUID and sp > limit and sp < 1e30:  # NaN/inf: failures
                 self.f.diag[D_FAST] += 1.0
                 ti.atomic_min(self.f.diag[D_FAST_AT], ti.cast(self.f.state[i].id, float))
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
                 speed = self.f.state[i].v.norm()
-                if speed > limit:
+                if speed > limit and speed < 1e30:
                     if ti.cast(self.f.state[i].id, float) == self.f.diag[D_FAST_AT]:
                         self.f.diag[D_FAST_SPEED] = speed
                     self.f.state[i].kind = ESCAPED
@@ -313,7 +315,8 @@ class Projection:
                     j = self.f.nbr[i, k]
                     r = xi - self.f.state[j].x
                     d = r.norm()
-                    if self.f.state[j].kind != DUMMY and d < 2.0 * dx and d > 0.0:
+                    kj = self.f.state[j].kind
+                    if kj != DUMMY and kj != ESCAPED and d < 2.0 * dx and d > 0.0:
                         rsum += d
                         cnt += 1
                         R += r / (d * d * d)

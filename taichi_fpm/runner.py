@@ -138,8 +138,9 @@ def probe_values(scene: Scene, state: dict, frame=None) -> dict:
         "max_speed": float(np.nanmax(speed)) if speed.size else float("nan"),
         "surface_level": float(x[surf, -1].mean()) if surf.any() else float("nan"),
         # the fluid's centre of mass along x in the tank's frame (sloshing: its period)
-        "centroid_x": (float(frame.to_tank(x[fluid].mean(axis=0))[0]) if fluid.any()
-                       else float("nan")),
+        "centroid_x": (float("nan") if not fluid.any() else
+                       float(x[fluid, 0].mean() - frame.d[0]) if frame.R is None else
+                       float(frame.to_tank(x[fluid].mean(axis=0))[0])),
     }
     o = scene.output
 
@@ -507,7 +508,7 @@ class _Run:
         self.sim = sim = Simulation(scene, log=lambda m: log(str(m)))
         c = sim.counts()
         log(f"particles: {c['fluid']} fluid, {c['wall']} wall, {c['dummy']} dummy "
-            f"({sum(c.values())} in all)")
+            f"({c['fluid'] + c['escaped'] + c['wall'] + c['dummy']} in all)")
         log(f"dx = {sim.dx:g} m, h0 = {sim.h0:g} m (support ratio "
             f"{scene.discretisation.support_ratio:g}), n0 = {sim.n0:.6g}, neighbour capacity "
             f"{sim.f.max_neighbours}")

@@ -149,6 +149,15 @@ def test_bad_motions_are_refused(motion, msg):
     assert "motions[0]" in str(e.value)
 
 
+def test_a_paddle_in_a_rolling_tank_is_refused():
+    paddle = "{moves: obstacle 0, type: piston_solitary, height_ratio: 0.3, depth: 0.15}"
+    roll = "{moves: tank, type: roll, amplitude_deg: 2, period: 2.0, ramp_periods: 1, " \
+           "pivot: [1.0, 0.0]}"
+    with pytest.raises(SceneError, match="paddle in a rolling tank") as e:
+        load_scene("scenes/solitary_wave.yaml", [f"motions=[{paddle}, {roll}]"])
+    assert "motions[0]" in str(e.value)
+
+
 def test_a_body_rotates_once():
     roll = "{moves: tank, type: roll, amplitude_deg: 5, period: 1.0, pivot: [0.2, 0]}"
     with pytest.raises(SceneError, match="one rotation only") as e:
