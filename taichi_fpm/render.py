@@ -622,6 +622,43 @@ class Frame2D:
         self._static = _pack(arr)
         self._frame = np.empty_like(self._static)
 
+    def _polygon_mask(self, polygons) -> np.ndarray:
+        """Plot-area mask of convex world polygons ((K, 2) corner arrays, either order)."""
+        x0, y0, pw, ph = self.plot_rect
+        mask = np.zeros((ph, pw), dtype=bool)
+        for P in polygons:
+            P = np.asarray(P, dtype=np.float64).reshape(-1, 2)
+            c = (P[:, 0] - self.view_lo[0]) * self.scale
+            r = (self.view_hi[1] - P[:, 1]) * self.scale
+            c0, c1 = max(int(math.floor(c.min())), 0), min(int(math.ceil(c.max())), pw)
+            r0, r1 = max(int(math.floor(r.min())), 0), min(int(math.ceil(r.max())), ph)
+            if c1 <= c0 or r1 <= r0:
+                continue
+            cc, rr = np.meshgrid(np.arange(c0, c1) + 0.5, np.arange(r0, r1) + 0.5)
+            a_c, a_r, b_c, b_r = c, r, np.roll(c, -1), np.roll(r, -1)
+            sign = np.sign(np.sum(a_c * b_r - b_c * a_r)) or 1.0
+            inside = np.ones(cc.shape, dtype=bool)
+            for k in range(len(P)):
+                inside &= sign * ((b_c[k] - a_c[k]) * (rr - a_r[k])
+                                  - (b_r[k] - a_r[k]) * (cc - a_c[k])) >= 0.0
+            mask[r0:r1, c0:c1] |= inside
+        return mask
+
+    def _solid_layer(self, mask: np.ndarray):
+        """Frame indices and colours of the solid pixels of a plot-area mask (edges darker)."""
+        x0, y0, pw, ph = self.plot_rect
+        inner = mask.copy()
+        inner[1:, :] &= mask[:-1, :]
+        inner[:-1, :] &= mask[1:, :]
+        inner[:, 1:] &= mask[:, :-1]
+        inner[:, :-1] &= mask[:, 1:]
+        edge = mask & ~inner
+        rows, cols = np.nonzero(mask)
+        flat = (rows + y0) * self.width + (cols + x0)
+        colors = np.where(edge[rows, cols], _pack(np.array(self._solid_edge, np.uint8)),
+                          _pack(np.array(self._solid, np.uint8))).astype(np.uint32)
+        return flat.astype(np.intp), colors
+
     def _build_solids(self) -> None:
         x0, y0, pw, ph = self.plot_rect
         mask = np.zeros((ph, pw), dtype=bool)
@@ -635,20 +672,8 @@ class Frame2D:
             r0, r1 = max(r0, 0), min(r1, ph)
             if c1 > c0 and r1 > r0:
                 mask[r0:r1, c0:c1] = True
-        # edge = solid pixels with a non-solid 4-neighbour inside the plot area
-        inner = mask.copy()
-        inner[1:, :] &= mask[:-1, :]
-        inner[:-1, :] &= mask[1:, :]
-        inner[:, 1:] &= mask[:, :-1]
-        inner[:, :-1] &= mask[:, 1:]
-        edge = mask & ~inner
-        rows, cols = np.nonzero(mask)
-        flat = (rows + y0) * self.width + (cols + x0)
-        colors = np.where(edge[rows, cols], _pack(np.array(self._solid_edge, np.uint8)),
-                          _pack(np.array(self._solid, np.uint8))).astype(np.uint32)
         self._solid_mask = mask
-        self._solid_idx = flat.astype(np.intp)
-        self._solid_val = colors
+        self._solid_idx, self._solid_val = self._solid_layer(mask)
 
     def _make_stamp(self, diameter: float) -> None:
         r = 0.5 * float(diameter) * self.scale
@@ -676,12 +701,15 @@ class Frame2D:
         font = self._font_title if kind == "title" else self._font_label
         return _cached_text(self._text_cache, (kind, text), text, font, self._fg, self._bg)
 
-    def draw(self, x, values=None, time: Optional[float] = None, title: Optional[str] = None) -> np.ndarray:
+    def draw(self, x, values=None, time: Optional[float] = None, title: Optional[str] = None,
+             solids=None) -> np.ndarray:
         """Render one frame.
 
         x : (N, 2) positions in m; values : (N,) scalars (``None``: one colour,
         the middle of the colour map); time : simulated time in s (``None``:
-        no time label); title : optional text above the plot.
+        no time label); title : optional text above the plot; solids : this
+        frame's walls as convex world polygons ((K, 2) corners each) instead of
+        the constructor's boxes (moving and turning tanks).
         Returns an (H, W, 3) uint8 RGB image.
         """
         x = np.asarray(x, dtype=np.float64)
@@ -722,8 +750,10 @@ class Frame2D:
                 flat[centre[:, None] + self._stamp[None, :]] = col[:, None]
         pad = 2 * self._R
         frame[y0:y0 + ph, x0:x0 + pw] = canvas[pad:pad + ph, pad:pad + pw]
-        if self._solid_idx.size:
-            frame.reshape(-1)[self._solid_idx] = self._solid_val
+        idx, val = (self._solid_idx, self._solid_val) if solids is None else \
+            self._solid_layer(self._polygon_mask(solids))
+        if idx.size:
+            frame.reshape(-1)[idx] = val
 
         # per-frame text above the plot: title left, time right
         text_y = y0 - 1 - self._gap - self._title_h

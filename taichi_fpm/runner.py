@@ -91,24 +91,48 @@ def make_frame3d(scene: Scene):
                    particle_radius=0.5 * scene.discretisation.dx)
 
 
-def make_frame(scene: Scene):
+def _wall_boxes(scene: Scene):
+    """The 2D picture's solids as [(body, (lower, upper))]: thin walls around the container
+    (no lid on an open top) on body 0, each obstacle on its own body."""
+    lo = np.array(scene.container.lower, float)
+    hi = np.array(scene.container.upper, float)
+    w = max(1.5 * scene.discretisation.dx, 0.012 * float((hi - lo).max()))  # wall thickness
+    boxes = [((lo[0] - w, lo[1] - w), (hi[0] + w, lo[1])),   # floor
+             ((lo[0] - w, lo[1]), (lo[0], hi[1])),           # left
+             ((hi[0], lo[1]), (hi[0] + w, hi[1]))]           # right
+    if not scene.container.open_top:
+        boxes.append(((lo[0] - w, hi[1]), (hi[0] + w, hi[1] + w)))
+    return [(0, b) for b in boxes] + [(k + 1, (tuple(b.lower), tuple(b.upper)))
+                                      for k, b in enumerate(scene.obstacles)]
+
+
+def solid_polygons(scene: Scene, bodies, t: float) -> list:
+    """The 2D picture's solids at time t as world polygons, each moved (and turned) with its
+    body's frame."""
+    out = []
+    for b, (lo, hi) in _wall_boxes(scene):
+        corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+        out.append(bodies.frame(b, t).to_world(corners))
+    return out
+
+
+def make_frame(scene: Scene, bodies=None):
     """A :class:`render.Frame2D` for a 2D scene: the container with a margin, thin walls around
-    it (no lid on an open top), the obstacles as solid boxes."""
+    it (no lid on an open top), the obstacles as solid boxes; with moving ``bodies`` the view
+    holds wherever the tank goes over the run (the solids are then drawn per frame)."""
     from .render import Frame2D
     lo = np.array(scene.container.lower, float)
     hi = np.array(scene.container.upper, float)
     ext = float((hi - lo).max())
     w = max(1.5 * scene.discretisation.dx, 0.012 * ext)      # wall thickness in the picture
     m = w + 0.03 * ext                                        # margin around the walls
-    solids = [((lo[0] - w, lo[1] - w), (hi[0] + w, lo[1])),   # floor
-              ((lo[0] - w, lo[1]), (lo[0], hi[1])),           # left
-              ((hi[0], lo[1]), (hi[0] + w, hi[1]))]           # right
-    if not scene.container.open_top:
-        solids.append(((lo[0] - w, hi[1]), (hi[0] + w, hi[1] + w)))
-    solids += [(tuple(b.lower), tuple(b.upper)) for b in scene.obstacles]
+    if bodies:
+        lo, hi = bodies.extent(lo - w, hi + w, scene.time.end)
+        lo, hi = lo + w, hi - w
     label, unit, vmax, cmap = colour_range(scene)
     return Frame2D(lo - m, hi + m, resolution=tuple(scene.output.resolution), field_label=label,
-                   unit=unit, vmin=0.0, vmax=vmax, cmap=cmap, solids=solids,
+                   unit=unit, vmin=0.0, vmax=vmax, cmap=cmap,
+                   solids=[box for _, box in _wall_boxes(scene)],
                    particle_diameter=scene.discretisation.dx)
 
 
@@ -293,8 +317,9 @@ class Outputs:
     that lets a resumed run continue the same files."""
 
     def __init__(self, scene: Scene, out: Path, end: float, video: bool, log,
-                 position: dict | None = None):
+                 position: dict | None = None, bodies=None):
         self.scene, self.out, self.log = scene, out, log
+        self.bodies = bodies if bodies else None    # moving solids: drawn where they are
         o = scene.output
         self.period = 1.0 / o.fps
         self.pperiod = 1.0 / max(o.probe_fps, o.fps)
@@ -318,7 +343,8 @@ class Outputs:
                 from .vtk import PvdSeries
                 self.pvd = PvdSeries(out / FIELDS_INDEX, pos.get("pvd"))
         self.writer = None
-        self.frame = make_frame(scene) if scene.dimension == 2 else make_frame3d(scene)
+        self.frame = make_frame(scene, self.bodies) if scene.dimension == 2 else \
+            make_frame3d(scene)
         if video and o.video:
             self._open_video(position)
 
@@ -378,7 +404,10 @@ class Outputs:
         if self.frame is not None and (due_frame or due_stills):
             vals = (st["p"][fluid] if self.scene.output.colour_by == "pressure"
                     else np.linalg.norm(st["v"][fluid], axis=1))
-            img = self.frame.draw(st["x"][fluid], vals, time=t, title=self.scene.name)
+            moving = {}
+            if self.bodies is not None and self.scene.dimension == 2:
+                moving["solids"] = solid_polygons(self.scene, self.bodies, t)
+            img = self.frame.draw(st["x"][fluid], vals, time=t, title=self.scene.name, **moving)
         if due_frame:
             if self.writer is not None:
                 self.writer.append(img)
@@ -523,7 +552,8 @@ class _Run:
                 f"{sim.step_count}")
         log(f"{'next' if self.ck else 'expected first'} dt = {sim.dt:.3e} s; end time "
             f"{self.end:g} s; outputs every {1.0 / scene.output.fps:.4g} s")
-        self.outputs = Outputs(scene, self.out, self.end, self.video, log, position)
+        self.outputs = Outputs(scene, self.out, self.end, self.video, log, position,
+                               bodies=self.sim.bodies)
         ci = scene.output.checkpoint_interval
         self.next_c = int(math.floor(sim.t / ci + 1e-9)) + 1 if ci > 0 else None
         if self.ck is None:

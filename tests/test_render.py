@@ -124,6 +124,23 @@ def test_solids_drawn_grey_over_particles():
     assert np.all(floor[:, 0] == floor[:, 1]) and np.all(floor[:, 0] < 220)
 
 
+def test_per_frame_solids_are_turned_polygons_instead_of_the_boxes():
+    f = small_frame(solids=[((0.0, 0.0), (0.2, 0.2))])
+    c, s = np.cos(np.radians(45)), np.sin(np.radians(45))
+    square = np.array([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]]) @ \
+        np.array([[c, -s], [s, c]]).T + [1.5, 0.5]
+    img = f.draw(np.zeros((0, 2)), np.zeros(0), solids=[square])
+
+    def grey(x, y):
+        px = img[pixel_of(f, x, y)].astype(int)
+        return px[0] == px[1] == px[2] and px[0] < 220
+    assert grey(1.5, 0.5) and grey(1.5 + 0.13, 0.5)   # centre; its corner now on +x (0.141)
+    assert not grey(1.5 + 0.09, 0.5 + 0.09)           # the unturned corner is outside
+    assert not grey(0.1, 0.1)                          # the constructor's box is not drawn...
+    img = f.draw(np.zeros((0, 2)), np.zeros(0))
+    assert grey(0.1, 0.1)                              # ...but is without per-frame solids
+
+
 def test_nan_values_do_not_crash_and_have_distinct_colour():
     f = small_frame()
     pts = np.array([[0.5, 0.5], [1.5, 0.5], [np.nan, 0.5]])
