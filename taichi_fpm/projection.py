@@ -20,7 +20,8 @@ from .fields import (DUMMY, ESCAPED, FLUID, ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW
 
 # slots of Fields.diag
 D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, \
-    D_DRY, D_NAN, D_NAN_AT, D_SHIFT_MAX, D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED = range(15)
+    D_DRY, D_NAN, D_NAN_AT, D_SHIFT_MAX, D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED, \
+    D_UMAX_HELD, D_FREE_RATE = range(17)
 
 
 @ti.data_oriented
@@ -270,23 +271,31 @@ class Projection:
                 self.f.state[i].v = velocity_at(self.f, self.f.state[i].body, self.f.state[i].x)
 
     @ti.kernel
-    def exclude_fast(self, limit: float):
-        """Fluid faster than ``limit`` leaves the flow as ESCAPED (frozen, out of every
-        neighbour list), and the max speed is taken again over the rest: one kicked particle
-        must not set Eq. 30's dt for the whole run.  Counted in D_FAST, the smallest id and
-        its speed in D_FAST_AT / D_FAST_SPEED (reproducible logs)."""
+    def speeds(self, limit: float, min_support: ti.i32, cfl_h0: float, free: float,
+               half_dx: float):
+        """After the projection: fluid faster than ``limit`` (> 0) leaves the flow as ESCAPED
+        (frozen, out of every neighbour list; counted in D_FAST, the smallest id and its speed
+        in D_FAST_AT / D_FAST_SPEED).  Then the speeds Eq. 30 needs: D_UMAX over all fluid,
+        D_UMAX_HELD over fluid with a stencil, and D_FREE_RATE, the largest speed / allowed
+        move of a ballistic particle, whose allowed move is ``free`` times its clearance (to
+        the nearest fluid or wall particle, less dx/2) but never less than cfl h0: a particle
+        that flies under gravity alone needs no stencil accuracy, only not to land in
+        anything; with free <= 1/2 it covers at most half the gap a step, so it cannot pass
+        a wall or land inside the water."""
         self.f.diag[D_FAST] = 0.0
         self.f.diag[D_FAST_AT] = 2147483647.0
         self.f.diag[D_UMAX] = 0.0
+        self.f.diag[D_UMAX_HELD] = 0.0
+        self.f.diag[D_FREE_RATE] = 0.0
         for i in range(self.f.n[None]):
             sp = self.f.state[i].v.norm()
-            if self.f.state[i].kind == FLUID and sp > limit and sp < 1e30:  # NaN/inf: failures
-                self.f.diag[D_FAST] += 1.0
+            if self.f.state[i].kind == FLUID and limit > 0.0 and sp > limit and sp < 1e30:
+                self.f.diag[D_FAST] += 1.0   # (NaN and inf are left to the failure report)
                 ti.atomic_min(self.f.diag[D_FAST_AT], ti.cast(self.f.state[i].id, float))
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
                 speed = self.f.state[i].v.norm()
-                if speed > limit and speed < 1e30:
+                if limit > 0.0 and speed > limit and speed < 1e30:
                     if ti.cast(self.f.state[i].id, float) == self.f.diag[D_FAST_AT]:
                         self.f.diag[D_FAST_SPEED] = speed
                     self.f.state[i].kind = ESCAPED
@@ -294,6 +303,18 @@ class Projection:
                     self.f.state[i].p = 0.0
                 elif speed < 1e30:
                     ti.atomic_max(self.f.diag[D_UMAX], speed)
+                    if free > 0.0 and self.ballistic(i, min_support):
+                        c = self.f.h0[None]
+                        xi = self.f.state[i].x
+                        for k in range(self.f.nnbr[i]):
+                            j = self.f.nbr[i, k]
+                            kj = self.f.state[j].kind
+                            if j != i and (kj == FLUID or kj == WALL):
+                                c = ti.min(c, (self.f.state[j].x - xi).norm())
+                        move = ti.max(cfl_h0, free * (c - half_dx))
+                        ti.atomic_max(self.f.diag[D_FREE_RATE], speed / move)
+                    else:
+                        ti.atomic_max(self.f.diag[D_UMAX_HELD], speed)
 
     # -- particle shifting (METHOD.md §4) ---------------------------------------------------
     @ti.kernel

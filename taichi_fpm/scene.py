@@ -174,6 +174,12 @@ class Time:
     cfl: float = key(0.12, kind="float", positive=True, doc="factor of Eq. 30, dt <= cfl h0/U")
     force_factor: float = key(0.24, kind="float", positive=True,
                               doc="factor of Eq. 31, dt <= force_factor sqrt(h0/|f|)")
+    cfl_ballistic: float = key(0.5, kind="float", nonneg=True, maximum=1.0,
+                               doc="a ballistic particle (no stencil: it flies under gravity "
+                                   "alone) limits dt by moving at most this fraction of its "
+                                   "clearance (to the nearest fluid or wall particle, less "
+                                   "dx/2) a step, never less than cfl h0, instead of Eq. 30; "
+                                   "0 = Eq. 30 for it too")
     dt_max: float = key(1.0e-3, kind="float", unit="s", positive=True, doc="largest time step")
     dt_min: float = key(1.0e-7, kind="float", unit="s", positive=True,
                         doc="a step below this stops the run as diverged")

@@ -25,7 +25,7 @@ from .neighbours import CellList, cells_for_box
 from .ppe import PressureRows
 from .projection import (D_BALLISTIC, D_DRY, D_FALLBACK, D_NAN, D_NINTERIOR,
                          D_NSUM, D_PENETRATION, D_SHIFT_MAX, D_SURFACE, D_UMAX, D_COLLISIONS,
-                         D_FAST, D_FAST_AT, D_FAST_SPEED,
+                         D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_UMAX_HELD,
                          Projection)
 from .scene import Scene, default_capacity
 from .surface import SurfaceDetector, lattice_kernel_sum
@@ -56,6 +56,8 @@ class StepInfo:
     fast: int = 0          # fluid faster than solver.max_speed, removed in this step
     fast_id: int = -1
     fast_speed: float = 0.0
+    umax_held: float = 0.0  # max speed of fluid with a stencil
+    free_rate: float = 0.0  # max speed / allowed move of a ballistic particle (1/s)
     timings: dict = field(default_factory=dict)
 
     def record(self) -> dict:
@@ -152,15 +154,26 @@ class Simulation:
         walls = self.bodies.top_speed(self.scene.time.end) if self.bodies else 0.0
         return 10.0 * (math.sqrt(2.0 * float(np.linalg.norm(self.g)) * H) + walls)
 
-    def next_dt(self, umax: float) -> float:
+    def next_dt(self, umax: float, free_rate: float = 0.0) -> float:
+        """Eq. 30 over ``umax`` and Eq. 31, within dt_max; ``free_rate``: the ballistic
+        particles' own limit (``time.cfl_ballistic``), dt <= 1 / free_rate."""
         tm = self.scene.time
         dt = tm.dt_max
         if umax > 0:
             dt = min(dt, tm.cfl * self.h0 / umax)
+        if free_rate > 0:
+            dt = min(dt, 1.0 / free_rate)
         gmag = float(np.linalg.norm(self.g))
         if gmag > 0:
             dt = min(dt, tm.force_factor * math.sqrt(self.h0 / gmag))
         return dt
+
+    def dt_after(self, info: "StepInfo") -> float:
+        """The next step's dt: ballistic particles by their own limit where
+        ``time.cfl_ballistic`` > 0, Eq. 30 over every fluid particle otherwise."""
+        if self.scene.time.cfl_ballistic > 0:
+            return self.next_dt(info.umax_held, info.free_rate)
+        return self.next_dt(info.umax)
 
     def initial_dt(self) -> float:
         return self.next_dt(0.0)
@@ -194,7 +207,7 @@ class Simulation:
             self._fail(f"the pressure solve did not converge, even after {attempt} retries with "
                        f"dt halved down to {dt:.3e} s ({info.ppe.describe()})", info.step, info.t,
                        None)
-        next_dt = self.next_dt(info.umax)
+        next_dt = self.dt_after(info)
         if next_dt < sc.time.dt_min:
             self._fail(f"dt = {next_dt:.3e} s fell below time.dt_min (max speed "
                        f"{info.umax:.3g} m/s): the run is diverging", info.step, info.t, "fast")
@@ -254,8 +267,8 @@ class Simulation:
         t4 = clock()
         self.proj.project(dt, self.rho, self._g3, int(sc.solver.clamp_negative),
                           sc.free_surface.min_support)
-        if self.speed_limit > 0:
-            self.proj.exclude_fast(self.speed_limit)
+        self.proj.speeds(self.speed_limit, sc.free_surface.min_support,
+                         sc.time.cfl * self.h0, sc.time.cfl_ballistic, 0.5 * self.dx)
         if sc.shifting.enabled:
             umax_now = self.f.diag[D_UMAX]
             self.proj.shift(sc.shifting.coefficient, umax_now * dt, sc.shifting.limit * self.dx,
@@ -277,6 +290,7 @@ class Simulation:
                         mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.n0),
                         shift_max=float(diag[D_SHIFT_MAX]),
                         collisions=int(diag[D_COLLISIONS]) // 2, nan=int(diag[D_NAN]))
+        info.umax_held, info.free_rate = float(diag[D_UMAX_HELD]), float(diag[D_FREE_RATE])
         if self.speed_limit > 0 and diag[D_FAST]:
             info.fast, info.fast_id = int(diag[D_FAST]), int(diag[D_FAST_AT])
             info.fast_speed = float(diag[D_FAST_SPEED])

@@ -121,11 +121,36 @@ def test_kicked_particle_leaves_the_flow_and_does_not_set_dt():
     assert any(f"id {pid}" in m and "faster than solver.max_speed" in m for m in logs)
     # the rest of the flow sets dt (the kick, 6 cm through the water in one step, stirs its
     # neighbours to ~5 m/s: below the limit, so they stay)
-    assert info.umax < sim.speed_limit and sim.dt == sim.next_dt(info.umax)
+    assert info.umax < sim.speed_limit and sim.dt == sim.dt_after(info)
     st = sim.state()
     assert st["kind"][np.flatnonzero(st["id"] == pid)[0]] == ESCAPED
     sim.step()
     assert sim.escaped == 1
+
+
+def test_ballistic_droplets_set_dt_by_their_clearance_and_stop_at_a_thin_plate():
+    """Three droplets thrown at 20 m/s towards a plate 5 mm thick, above the water.  Alone in
+    the air they have no stencil, so they limit dt by half their clearance (h0 - dx/2 here:
+    1.25 ms, so dt stays at dt_max, 1 ms, where Eq. 30 would give 0.12 h0 / 20 = 0.36 ms);
+    near the plate the clearance shrinks, dt with it, and none passes the plate although an
+    unobstructed flight would have carried them 0.3 m beyond it.  They start 7 mm apart so
+    that their 20 mm steps meet the plate at different phases."""
+    sim, _ = tank("container.upper=[0.4, 0.45]", "time.dt_max=0.001",
+                  "obstacles=[{lower: [0.30, 0.22], upper: [0.305, 0.45]}]")
+    st = sim.state()
+    top = np.flatnonzero(st["kind"] == FLUID)[np.argsort(-st["x"][st["kind"] == FLUID, 1])[:3]]
+    for k, (x0, y0) in zip(top, [(0.150, 0.25), (0.157, 0.32), (0.164, 0.39)]):
+        sim.f.state.x[int(k)] = [x0, y0]
+        sim.f.state.v[int(k)] = [20.0, 0.0]
+    ids = st["id"][top]
+    for _ in range(3):
+        info = sim.step()
+        assert sim.dt == 1e-3 and info.free_rate > 0
+    while sim.t < 0.02:
+        sim.step()
+    st = sim.state()
+    x = st["x"][np.isin(st["id"], ids)]
+    assert (x[:, 0] < 0.30).all() and (x[:, 0] > 0.27).all(), x   # at the plate, not past
 
 
 def test_divergence_names_the_fastest_particle():
