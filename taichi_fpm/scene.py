@@ -205,6 +205,10 @@ class Solver:
                                "logged and counted), so that one kicked particle does not set "
                                "the dt of the whole run; default 10 (sqrt(2 g H) + the walls' "
                                "top speed), H the container height; 0 = never")
+    max_too_fast: float = key(0.002, kind="float", nonneg=True, maximum=1.0,
+                              doc="more of the fluid than this fraction removed by max_speed "
+                                  "over the run is a divergence: the run stops (kicks that "
+                                  "repeat are a failing solution, not spray)")
 
 
 @dataclass

@@ -215,6 +215,14 @@ class Simulation:
             self.escaped += escaped
             self._report_escape(escaped, info)
         if info.fast:
+            budget = sc.solver.max_too_fast * self.particles.count(FLUID)
+            if self.too_fast + info.fast > budget:
+                self._fail(f"{self.too_fast + info.fast} fluid particles in all have been "
+                           f"faster than solver.max_speed = {self.speed_limit:.3g} m/s (this "
+                           f"step {info.fast}, e.g. id {info.fast_id} at {info.fast_speed:.4g} "
+                           f"m/s), more than solver.max_too_fast = {sc.solver.max_too_fast:g} "
+                           f"of the fluid: the run is diverging", info.step, info.t,
+                           [int(self.f.index_of[info.fast_id])])
             self.escaped += info.fast
             self.too_fast += info.fast
             self.log(f"warning: step {info.step}, t = {info.t:.5f} s: {info.fast} fluid "

@@ -128,6 +128,19 @@ def test_kicked_particle_leaves_the_flow_and_does_not_set_dt():
     assert sim.escaped == 1
 
 
+def test_kicks_beyond_the_budget_stop_the_run_as_diverging():
+    # 200 fluid particles, max_too_fast 0.01: two removed particles are allowed, three are not
+    sim, _ = tank("solver.max_too_fast=0.01")
+    sim.step()
+    st = sim.state()
+    fl = np.flatnonzero(st["kind"] == FLUID)
+    for k in fl[:3]:
+        sim.f.state.v[int(k)] = [0.0, 60.0]
+    with pytest.raises(SimulationError, match=r"more than solver\.max_too_fast = 0\.01") as e:
+        sim.step()
+    assert "diverging" in str(e.value) and sim.step_count == 1 and sim.too_fast == 0
+
+
 def test_ballistic_droplets_set_dt_by_their_clearance_and_stop_at_a_thin_plate():
     """Three droplets thrown at 20 m/s towards a plate 5 mm thick, above the water.  Alone in
     the air they have no stencil, so they limit dt by half their clearance (h0 - dx/2 here:
