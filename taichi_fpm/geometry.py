@@ -178,13 +178,22 @@ def build_particles(scene: Scene) -> Particles:
     geo = Geometry(scene)
     tol = 1e-6 * dx
 
-    # Fluid: lattices, minus what lies inside (or within half a spacing of) an obstacle.
-    fluid = np.concatenate([_block(b, dx) for b in scene.fluid_blocks])
-    keep = np.ones(len(fluid), bool)
-    for lo, hi in geo.obstacles:
-        keep &= Geometry.box_distance(fluid, lo, hi) > 0.5 * dx - tol
-    removed = int(np.count_nonzero(~keep))
-    fluid = fluid[keep]
+    # Fluid: lattices, minus what lies inside (or within half a spacing of) an obstacle.  The
+    # spacing is the block's own (extent / round(extent / dx), a little under dx at times): a
+    # block that ends at an obstacle face keeps its first row there, half a spacing off, and
+    # does not lose it to rounding (the solitary-wave paddle lost its whole first column, and
+    # the gap it left drained into the paddle's foot).
+    parts = []
+    for b in scene.fluid_blocks:
+        pts = _block(b, dx)
+        ext = np.array(b.upper, float) - np.array(b.lower, float)
+        half = 0.5 * float(np.min(ext / np.maximum(np.round(ext / dx), 1.0)))
+        keep = np.ones(len(pts), bool)
+        for lo, hi in geo.obstacles:
+            keep &= Geometry.box_distance(pts, lo, hi) > half - tol
+        parts.append(pts[keep])
+    removed = sum(len(_block(b, dx)) for b in scene.fluid_blocks) - sum(map(len, parts))
+    fluid = np.concatenate(parts)
 
     # Walls: points on every face, those inside another solid dropped, coincident ones merged.
     pts, nrms = [], []
