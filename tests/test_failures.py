@@ -109,8 +109,9 @@ def test_escaped_particle_is_kept_counted_and_reported():
 
 
 def test_kicked_particle_leaves_the_flow_and_does_not_set_dt():
-    # the tank is 0.3 m high: the default limit is 10 sqrt(2 g 0.3) = 24.3 m/s
-    sim, logs = tank()
+    # the tank is 0.3 m high: the default limit is 10 sqrt(2 g 0.3) = 24.3 m/s; one removal
+    # of 200 fluid particles is within a budget of 1 % (the default 0.2 % is 0.4 of one)
+    sim, logs = tank("solver.max_too_fast=0.01")
     assert sim.speed_limit == pytest.approx(10 * (2 * 9.81 * 0.3) ** 0.5)
     sim.step()
     k, pid = fluid_index(sim, top=False)
