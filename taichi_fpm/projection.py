@@ -5,6 +5,8 @@ Kernels, in the order of one step n -> n+1:
   intermediate_velocity  u~ = u^n + dt nu Lap u^n + dt f (Eq. 4); walls u~_w = u_w + dt (f - a_w)
   pressure_rows          row types and right sides of Eq. 7 with Eq. 9 at walls
   project                u^{n+1} = u~ - dt/rho grad p^{n+1} (Eq. 5); ballistic particles
+  speeds                 too-fast fluid leaves the flow; the speeds Eq. 30 and the ballistic
+                         particles' own dt limit use
   shift                  particle shifting (Xu 2009) with a first-order Taylor velocity fix
   smooth_velocity        XSPH-type velocity filter
   collide                optional pair-collision guard
