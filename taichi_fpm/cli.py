@@ -184,7 +184,7 @@ def _validate_dam_break(scene, pr, out):
 def _validate_wave(scene, pr):
     import math
     import numpy as np
-    from .validation import crest_speed, su_mirie_runup
+    from .validation import crest_speed, crest_time, su_mirie_runup
     m = next(m for m in scene.motions if m.type == "piston_solitary")
     d, e = m.depth, m.height_ratio
     g = float(np.linalg.norm(scene.gravity))
@@ -197,9 +197,10 @@ def _validate_wave(scene, pr):
             k = int(np.nanargmax(pr[name]))
             crest = pr[name][k] - d
             print(f"  gauge x = {x:g} m: crest {crest:.4g} m = {crest / (e * d):.3f} H at "
-                  f"t = {pr['t'][k]:.3f} s")
+                  f"t = {crest_time(pr['t'], pr[name], d):.4f} s (top-10 % fit; largest "
+                  f"sample at {pr['t'][k]:.3f} s)")
     c_theory = math.sqrt(g * d * (1 + e))
-    c = crest_speed(pr["t"], gauges)
+    c = crest_speed(pr["t"], gauges, still=d)
     if np.isfinite(c):
         print(f"  crest speed {c:.4g} m/s; sqrt(g (H + d)) = {c_theory:.4g} m/s "
               f"({100 * (c / c_theory - 1):+.1f} %)")
@@ -270,6 +271,15 @@ def cmd_sweep(args) -> int:
         return 2
 
 
+def cmd_sweep_report(args) -> int:
+    from .sweep import SweepError, report_sweeps
+    try:
+        return report_sweeps(args.dirs, Path(args.out))
+    except (SweepError, ValueError, KeyError, OSError) as e:
+        _err(f"sweep-report: {e}")
+        return 2
+
+
 # -- main ---------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-fpm", description="Finite Pointset Method "
@@ -329,6 +339,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--video", action="store_true", help="write each run's MP4")
     p.add_argument("--overwrite", action="store_true", help="replace earlier runs")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("sweep-report", help="one table and run-up plot from several sweep "
+                       "folders of one key (their runs analysed again)")
+    p.add_argument("dirs", nargs="+", metavar="SWEEP_DIR", help="sweep folders (sweep.csv)")
+    p.add_argument("--out", metavar="DIR", required=True, help="folder for the joint "
+                   "sweep.csv and runup.png")
+    p.set_defaults(func=cmd_sweep_report)
 
     p = sub.add_parser("scene-docs", help="print the scene-file key reference (markdown)")
     p.add_argument("--write", metavar="FILE", help="replace the table after the line "

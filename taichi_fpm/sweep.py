@@ -7,6 +7,8 @@ own run folder under ``renders/<scene>_sweep/``, then writes ``sweep.csv`` (one 
 the value, status, and what its probes give: the maximum run-up R/d, the crest at each gauge)
 and, when the swept key is a wave height ratio and the scene has a run-up probe,
 ``runup.png`` with Chan & Street (1970) and Su & Mirie (1980) and the run-up error table.
+``sweep.json`` records what the sweep runs; ``taichi-fpm sweep-report DIR... --out DIR``
+joins the runs of several sweep folders into one table and plot.
 """
 from __future__ import annotations
 
@@ -44,8 +46,9 @@ def parse_range(text: str) -> tuple[str, list[float]]:
 
 
 def summarise(run_dir: Path, scene) -> dict:
-    """What one run's probes say: maximum run-up (R/d, time) and crest height at each gauge
-    (above still water, over d)."""
+    """What one run's probes say: maximum run-up (R/d, time), crest height at each gauge
+    (above still water, over d) and its time (``validation.crest_time``), and the crest speed
+    between the gauges."""
     from .probes import read_probes
     out = {}
     try:
@@ -62,11 +65,20 @@ def summarise(run_dir: Path, scene) -> dict:
     if "runup" in pr and np.isfinite(pr["runup"]).any():
         k = int(np.nanargmax(pr["runup"]))
         out.update(R_over_d=(pr["runup"][k] - d) / d, t_runup=pr["t"][k])
+    from .validation import crest_speed, crest_time
+    gauges = {}
     for name in pr:
         if name.startswith("gauge_") and np.isfinite(pr[name]).any():
             k = int(np.nanargmax(pr[name]))
             out[f"crest_{name[6:]}_over_d"] = (pr[name][k] - d) / d
-            out[f"t_crest_{name[6:]}"] = pr["t"][k]
+            out[f"t_crest_{name[6:]}"] = crest_time(pr["t"], pr[name], d)
+            gauges[float(name[6:])] = pr[name]
+    if len(gauges) >= 2:
+        out["crest_speed"] = crest_speed(pr["t"], gauges, still=d)
+        wave = next((m for m in scene.motions if m.type == "piston_solitary"), None)
+        if wave is not None:   # the first-order solitary-wave speed sqrt(g (H + d))
+            g = float(np.linalg.norm(scene.gravity))
+            out["crest_speed_theory"] = float(np.sqrt(g * wave.depth * (1 + wave.height_ratio)))
     return out
 
 
@@ -83,6 +95,8 @@ def run_sweep(scene_path: str, sweep: str, fixed: list[str], out: Path | None = 
     jobs = max(1, int(jobs))
     env = dict(os.environ)
     env.setdefault("TAICHI_FPM_THREADS", str(max(1, (os.cpu_count() or 2) // jobs)))
+    (out / "sweep.json").write_text(json.dumps(
+        {"scene": str(scene_path), "key": key, "values": values, "fixed": fixed}, indent=1))
     pending = list(enumerate(values))
     running: list = []
     done: dict = {}
@@ -112,6 +126,11 @@ def run_sweep(scene_path: str, sweep: str, fixed: list[str], out: Path | None = 
                 echo(f"run {i} ({key} = {v:g}) ended: {done[i].get('status')} "
                      f"({time.perf_counter() - t0:.0f} s)")
     rows = [done[i] for i in sorted(done)]
+    _write_table(rows, key, out, echo)
+    return 0 if all(r["exit_code"] == 0 for r in rows) else 1
+
+
+def _write_table(rows, key, out: Path, echo) -> None:
     cols = list(dict.fromkeys(c for r in rows for c in r))
     with open(out / "sweep.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
@@ -120,7 +139,46 @@ def run_sweep(scene_path: str, sweep: str, fixed: list[str], out: Path | None = 
     echo(f"sweep table: {out / 'sweep.csv'}")
     if key.endswith("height_ratio") and any("R_over_d" in r for r in rows):
         report_runup(rows, key, out, echo)
-    return 0 if all(r["exit_code"] == 0 for r in rows) else 1
+
+
+def report_sweeps(dirs: list, out: Path, echo=print) -> int:
+    """One table (and run-up plot) from the runs of several sweep folders of one key, each
+    run summarised again from its probes, so the current analysis applies to old runs.  A
+    folder's ``sweep.json`` ({scene, key, values, fixed}) says what run_NN ran; at a value
+    swept twice, the later folder on the command line wins."""
+    from .scene import load_scene
+    by_value, key = {}, None
+    for d in map(Path, dirs):
+        try:
+            meta = json.loads((d / "sweep.json").read_text())
+            mkey, values, fixed, scene_path = (meta["key"], meta["values"], meta["fixed"],
+                                               meta["scene"])
+        except OSError as e:
+            raise SweepError(f"{d / 'sweep.json'}: {e.strerror} (the sweep's definition, "
+                             f"written when it starts)") from None
+        except (ValueError, KeyError, TypeError):
+            raise SweepError(f"{d / 'sweep.json'}: expected a JSON object with keys scene, "
+                             f"key, values, fixed") from None
+        if key not in (None, mkey):
+            raise SweepError(f"{d}: sweeps {mkey}, not {key} as the folders before it")
+        key = mkey
+        for i, v in enumerate(map(float, values)):
+            folder = d / f"run_{i:02d}"
+            if not folder.is_dir():
+                continue
+            scene = load_scene(scene_path, list(fixed) + [f"{key}={v!r}"])
+            row = {"sweep": str(d), "index": i, key: v, **summarise(folder, scene)}
+            try:
+                row["exit_code"] = json.loads((folder / "summary.json").read_text())["exit_code"]
+            except (OSError, ValueError, KeyError):
+                row["exit_code"] = None
+            by_value[v] = row
+    if not by_value:
+        raise SweepError("no run folders in " + ", ".join(map(str, dirs)))
+    rows = [by_value[v] for v in sorted(by_value)]
+    out.mkdir(parents=True, exist_ok=True)
+    _write_table(rows, key, out, echo)
+    return 0
 
 
 def report_runup(rows, key, out: Path, echo=print) -> None:
@@ -135,6 +193,14 @@ def report_runup(rows, key, out: Path, echo=print) -> None:
         return
     e = np.array([r[key] for r in ok])
     R = np.array([r["R_over_d"] for r in ok])
+    if any("crest_speed_theory" in r for r in ok):
+        echo("\ncrest over H at each gauge; crest speed against sqrt(g (H + d))")
+        for r in ok:
+            crests = " / ".join(f"{r[c] / r[key]:.3f}" for c in r
+                                if c.startswith("crest_") and c.endswith("_over_d"))
+            c, ct = r.get("crest_speed", np.nan), r.get("crest_speed_theory", np.nan)
+            echo(f"  H/d {r[key]:6.4g}: crest/H {crests}; speed {c:.4f} vs {ct:.4f} m/s "
+                 f"({100 * (c / ct - 1):+.1f} %)")
     err = runup_errors(e, R)
     echo("\nmaximum run-up on the wall against Su & Mirie (1980) and Chan & Street (1970)")
     echo(err.format())

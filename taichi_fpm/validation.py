@@ -511,11 +511,38 @@ def peaks_per_period(t, y, period: float) -> list[tuple[int, float, float]]:
     return out
 
 
-def crest_speed(t, gauges: dict) -> float:
-    """Crest speed from the arrival times of the maximum at two or more gauges
-    ({x: elevation series}); a least-squares line x(t_crest)."""
+def crest_time(t, y, still: float, top: float = 0.9) -> float:
+    """Time of the crest of a pulse y(t) over the level ``still``: the vertex of a least-squares
+    parabola through the contiguous samples around the maximum that stand above
+    still + top (max - still).  The argmax alone is off by up to half a sample interval
+    (2 ms at the solitary wave's 4 ms probes, 0.7 % of the crest speed between gauges 0.4 m
+    apart); the top 10 % of a solitary crest spans some 40 samples."""
+    t, y = _series(t, y, "gauge")
+    i = int(np.nanargmax(y))
+    level = still + top * (y[i] - still)
+    lo, hi = i, i
+    while lo > 0 and y[lo - 1] > level:
+        lo -= 1
+    while hi < len(y) - 1 and y[hi + 1] > level:
+        hi += 1
+    if hi - lo < 2:
+        return float(t[i])
+    a, b, _ = np.polyfit(t[lo:hi + 1] - t[i], y[lo:hi + 1], 2)
+    if a >= 0.0:
+        return float(t[i])
+    return float(np.clip(t[i] - b / (2.0 * a), t[lo], t[hi]))
+
+
+def crest_speed(t, gauges: dict, still: float | None = None) -> float:
+    """Crest speed from the crest times (``crest_time``) at two or more gauges
+    ({x: elevation series}); the slope of a least-squares line x(t_crest).  ``still`` is the
+    still-water level; by default each series' first finite sample."""
     xs = sorted(gauges)
     if len(xs) < 2:
         return float("nan")
-    tc = [float(np.asarray(t)[np.nanargmax(gauges[x])]) for x in xs]
+    tc = []
+    for x in xs:
+        y = np.asarray(gauges[x], dtype=float)
+        base = still if still is not None else float(y[np.isfinite(y)][0])
+        tc.append(crest_time(t, y, base))
     return float(np.polyfit(tc, xs, 1)[0])

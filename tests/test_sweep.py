@@ -31,3 +31,40 @@ def test_summarise_reads_runup_and_crest(tmp_path):
     assert s["status"] == "finished"
     assert s["R_over_d"] == pytest.approx(0.6) and s["t_runup"] == pytest.approx(2.5)
     assert s["crest_1_over_d"] == pytest.approx(0.3) and s["t_crest_1"] == pytest.approx(1.6)
+    assert "crest_speed" not in s                    # one gauge gives no speed
+
+
+def _fake_run(folder, R_over_d, t_crest, status="finished"):
+    """A run folder whose probes give run-up R/d and crests at 1.6 m/s between two gauges."""
+    folder.mkdir(parents=True)
+    t = np.linspace(0, 3, 751)
+    runup = 0.15 + 0.15 * R_over_d * np.exp(-((t - 2.5) / 0.1) ** 2)
+    with ProbeWriter(folder / "probes.csv", ["gauge_0.8", "gauge_1.2", "runup"]) as w:
+        for k in range(t.size):
+            w.write(t[k], runup=runup[k], **{
+                f"gauge_{x:g}": 0.15 + 0.03 * np.exp(-((t[k] - t_crest - (x - 0.8) / 1.6)
+                                                      / 0.2) ** 2) for x in (0.8, 1.2)})
+    (folder / "summary.json").write_text(json.dumps({"status": status, "t": 3.0,
+                                                     "exit_code": 0}))
+
+
+def test_sweep_report_joins_folders_later_ones_winning(tmp_path, capsys):
+    from taichi_fpm.sweep import report_sweeps
+    key = "motions[0].height_ratio"
+    for name, values, R in (("a", [0.1, 0.3], [0.2, 9.9]), ("b", [0.3], [0.6])):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "sweep.json").write_text(json.dumps(
+            {"scene": "scenes/solitary_wave.yaml", "key": key, "values": values, "fixed": []}))
+        for i, r in enumerate(R):
+            _fake_run(tmp_path / name / f"run_{i:02d}", r, 1.0)
+    report_sweeps([tmp_path / "a", tmp_path / "b"], tmp_path / "joint", echo=print)
+    out = capsys.readouterr().out
+    import csv
+    rows = list(csv.DictReader(open(tmp_path / "joint" / "sweep.csv")))
+    assert [float(r[key]) for r in rows] == [0.1, 0.3]
+    assert [float(r["R_over_d"]) for r in rows] == pytest.approx([0.2, 0.6])   # b's 0.3 wins
+    assert rows[1]["sweep"].endswith("b")
+    assert float(rows[0]["crest_speed"]) == pytest.approx(1.6, rel=1e-3)
+    assert "RMS vs Chan & Street" in out and "crest speed against sqrt(g (H + d))" in out
+    with pytest.raises(SweepError, match="sweep.json"):
+        report_sweeps([tmp_path / "joint"], tmp_path / "x")

@@ -189,3 +189,26 @@ def test_plot_dam_break(tmp_path):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     out2 = v.plot_dam_break(t, None, h, L, G, tmp_path / "h_only.png")
     assert open(out2, "rb").read()[:4] == b"\x89PNG"
+
+
+def test_crest_speed_of_a_sampled_noisy_solitary_wave():
+    """A KdV solitary wave H sech^2(k (x - c t)) (H/d = 0.35, as the paper's sweep) at the
+    scene's three gauges, sampled every 4 ms with a random phase and 0.1 mm of noise (the
+    paper-resolution run's gauge scatter about a smooth crest is 0.08 mm).  The top-10 % fit
+    recovers c to 0.5 % in every draw (worst of 50 measured 0.20 %); the largest sample alone
+    was off by up to 5.9 %, since the noise moves it over the flat crest."""
+    rng = np.random.default_rng(1)
+    H, d, g = 0.0525, 0.15, 9.81
+    c, k = math.sqrt(g * (H + d)), math.sqrt(3 * H / (4 * d ** 3))
+    worst = 0.0
+    for _ in range(50):
+        t = np.arange(0.0, 2.5, 0.004) + rng.uniform(0.0, 0.004)
+        gauges = {x: d + H / np.cosh(k * (x - c * t + 0.5)) ** 2 + rng.normal(0, 1e-4, t.size)
+                  for x in (0.8, 1.0, 1.2)}
+        worst = max(worst, abs(v.crest_speed(t, gauges, still=d) / c - 1))
+    assert worst < 0.005, worst
+    # the still level defaults to each series' first sample; NaN gaps end the crest window
+    y = d + H / np.cosh(k * (1.0 - c * t + 0.5)) ** 2
+    y[:10] = np.nan
+    assert v.crest_time(t, y, d) == pytest.approx((1.5) / c, abs=1e-3)
+    assert v.crest_speed(t, {1.0: y}) != v.crest_speed(t, {1.0: y})    # one gauge: NaN
