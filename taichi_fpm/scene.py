@@ -149,6 +149,10 @@ class FreeSurface:
                                    "fluid = also away from the fluid neighbours alone (fluid "
                                    "on top of a layer between walls); all = also the 3^d - 1 "
                                    "axis and diagonal directions")
+    cone_spray: float = key(0.0, kind="float", minimum=0.0, maximum=1.0,
+                            doc="a fluid neighbour whose own kernel sum is below this times n0 "
+                                "(a droplet) does not close the empty cone (a jet with spray "
+                                "above it); 0 = every neighbour closes it")
     min_wet: int = key(6, kind="int", nonneg=True,
                        doc="a wall particle with fewer fluid neighbours is dry")
 

@@ -116,7 +116,7 @@ class Simulation:
         fs = s.free_surface
         self.surface.configure(self.n0, fs.beta, fs.sparse, fs.asymmetry, fs.min_wet,
                                fs.strong_asymmetry, fs.cone_angle,
-                               fs.cone_directions)
+                               fs.cone_directions, fs.cone_spray)
         self.rows = PressureRows(self.f)
         self.solver = BiCGSTAB(self.f)
         self.proj = Projection(self.f)

@@ -54,13 +54,17 @@ class SurfaceDetector:
         self.min_wet = ti.field(ti.i32, shape=())
         self.cone = ti.field(float, shape=())   # cos of the empty-cone half-angle; -2 = off
         self.cone[None] = -2.0
+        self._cones = False
         self.cone_all = ti.field(ti.i32, shape=())  # also the lattice directions
         self.cone_fluid = ti.field(ti.i32, shape=())  # also away from the fluid neighbours
+        self.spray = ti.field(float, shape=())   # fluid with n_j below spray n0 blocks no cone
 
     def configure(self, n0, beta, sparse, asymmetry, min_wet, strong=1e30, cone_angle=0.0,
-                  cone_directions="normal"):
+                  cone_directions="normal", cone_spray=0.0):
         import math
+        self.spray[None] = cone_spray
         self.cone[None] = math.cos(math.radians(cone_angle)) if cone_angle > 0 else -2.0
+        self._cones = cone_angle > 0
         self.cone_all[None] = int(cone_directions == "all")
         self.cone_fluid[None] = int(cone_directions == "fluid")
         self.n0[None], self.beta[None], self.sparse[None] = n0, beta, sparse
@@ -83,6 +87,9 @@ class SurfaceDetector:
 
     @ti.func
     def sums(self, i, use_state: ti.template()):
+        """Kernel sum n_i (Eq. 28), its gradient, the first moments m (all counted
+        neighbours) and mf (fluid only), the fluid-neighbour count, and the kernel-sum and
+        asymmetry tests of Eq. 29 (the cone tests come after, in ``_fluid_cones``)."""
         h0 = self.f.h0[None]
         s = 0.0
         m = ti.Vector.zero(float, self.dim)
@@ -107,17 +114,7 @@ class SurfaceDetector:
         if s < self.sparse[None] * n0 or (s < self.beta[None] * n0 and a > self.asym[None]) \
                 or a > self.strong[None]:
             surf = 1
-        if ti.static(use_state):
-            if surf == 0 and self.cone[None] > -1.0:
-                if a > 1e-3:
-                    surf = self.empty_cone(i, -m / m.norm())
-                if surf == 0 and self.cone_all[None]:
-                    surf = self.empty_lattice_cone(i)
-                # a particle on top of fluid between walls (the front at a barrier, in a
-                # corner): the walls tilt -m sideways, the fluid alone points to the gap
-                if surf == 0 and self.cone_fluid[None] and mf.norm() > 1e-3 * h0 * s:
-                    surf = self.empty_cone(i, -mf / mf.norm())
-        return s, g, surf, nfluid
+        return s, g, surf, nfluid, m, mf, a
 
     @ti.func
     def buried(self, i) -> ti.i32:
@@ -148,6 +145,17 @@ class SurfaceDetector:
         return surf
 
     @ti.func
+    def blocks(self, i, j) -> ti.i32:
+        """Does j close i's cone?  Any counted neighbour, except (with ``cone_spray``) a
+        droplet: fluid whose own kernel sum is below cone_spray n0.  One droplet thrown off a
+        jet would otherwise make the jet's outer particle interior (3D barrier, step 148)."""
+        ok = self.counts(i, j)
+        if ok and self.f.state[j].kind == FLUID:
+            if self.f.nsum[j] < self.spray[None] * self.n0[None]:
+                ok = 0
+        return ok
+
+    @ti.func
     def empty_cone(self, i, nrm) -> ti.i32:
         """1 if no counted neighbour lies in the cone of half-angle acos(cone) around nrm
         (the side away from the neighbours' centroid), within the support: the particle
@@ -158,7 +166,7 @@ class SurfaceDetector:
         h0 = self.f.h0[None]
         for k in range(1, self.f.nnbr[i]):
             j = self.f.nbr[i, k]
-            if self.counts(i, j):
+            if self.blocks(i, j):
                 r = self.f.state[j].x - xi
                 d = r.norm()
                 if d < h0 and r.dot(nrm) > self.cone[None] * d:
@@ -171,7 +179,7 @@ class SurfaceDetector:
         for i in range(self.f.n[None]):
             kind = self.f.state[i].kind
             if kind == WALL:
-                s, g, surf, nfluid = self.sums(i, False)
+                s, g, surf, nfluid, m, mf, a = self.sums(i, False)
                 if nfluid < self.min_wet[None] or self.buried(i):
                     surf = 1
                 self.f.surface[i] = surf
@@ -187,12 +195,31 @@ class SurfaceDetector:
         """Fluid: kernel sum over fluid, wet walls and the dummies behind wet walls."""
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
-                s, g, surf, nfluid = self.sums(i, True)
+                s, g, surf, nfluid, m, mf, a = self.sums(i, True)
                 self.f.surface[i] = surf
                 self.f.active[i] = 1
                 self.f.nsum[i] = s
                 self.f.grad_n[i] = g
 
+    @ti.kernel
+    def _fluid_cones(self):
+        """The empty-cone tests of the fluid that passed Eq. 29's (after every n_j is known,
+        so that a droplet can be told from the water)."""
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID and self.f.surface[i] == 0:
+                s, g, surf, nfluid, m, mf, a = self.sums(i, True)
+                if a > 1e-3:
+                    surf = self.empty_cone(i, -m / m.norm())
+                if surf == 0 and self.cone_all[None]:
+                    surf = self.empty_lattice_cone(i)
+                # a particle on top of fluid between walls (the front at a barrier, in a
+                # corner): the walls tilt -m sideways, the fluid alone points to the gap
+                if surf == 0 and self.cone_fluid[None] and mf.norm() > 1e-3 * self.f.h0[None] * s:
+                    surf = self.empty_cone(i, -mf / mf.norm())
+                self.f.surface[i] = surf
+
     def detect(self):
         self._walls()
         self._fluid()
+        if self._cones:
+            self._fluid_cones()
