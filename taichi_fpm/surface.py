@@ -11,6 +11,8 @@ cloud is disordered (METHOD.md §7), so a particle is free surface when
     particles stay below 0.035 on a lattice, 0.062 at 30 % jitter), or
     (fluid only) the cone of half-angle ``cone_angle`` around -m, m = sum_j w_ij (r_j - r_i),
     holds no counted neighbour within h0: the particle faces empty space (a film on a wall).
+    Options test the cone away from the fluid neighbours alone too (``cone_directions``), and
+    let droplets (fluid with n_j < cone_spray n0) leave it open (``cone_spray``).
 
 A wall particle that fails the same test, or that has fewer than ``min_wet`` fluid
 neighbours, is dry: it drops out of the PPE and of every stencil (METHOD.md §3).

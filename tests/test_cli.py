@@ -57,7 +57,7 @@ def test_check_bad_scene_exits_2_with_message(tmp_path, capsys):
 
 
 def test_check_subprocess():
-    env = dict(os.environ, TAICHI_FPM_CACHE=str(ROOT / ".ti_cache"))
+    env = dict(os.environ)  # conftest set this process's TAICHI_FPM_CACHE
     r = subprocess.run([sys.executable, "-m", "taichi_fpm.cli", "check", TANK,
                         "--set", "discretisation.dx=0.02"],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
