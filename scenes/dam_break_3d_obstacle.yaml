@@ -13,6 +13,11 @@ discretisation:
   support_ratio: 2.5
   weight: gaussian
   derivatives: diffuse
+# The front meets the barrier with walls on three sides: the cone test also looks away from
+# the fluid alone (walls tilt -m sideways), and a droplet thrown off the jet over the barrier
+# does not close it (docs/solver-notes.md, seventh and eighth rounds).  Not yet measured on
+# the 2D cases, so these are this scene's, not the defaults.
+free_surface: {cone_directions: fluid, cone_spray: 0.5}
 time: {end: 3.0}
 output:
   colour_by: speed

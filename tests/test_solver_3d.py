@@ -49,24 +49,30 @@ def test_3d_tank_pressure_is_hydrostatic(tank3d):
     assert not (st["surface"][fl] & (st["x"][fl, 2] < level0 - 1.5 * sim.dx)).any()
 
 
-def test_3d_dam_break_collapses_and_is_drawn(tmp_path):
-    """60 steps of a coarse 3D dam break through the runner: the column spreads and falls,
-    and the run folder has its 3D frames (video, a still) and VTK fields."""
+def test_3d_dam_break_passes_the_barrier_and_is_drawn(tmp_path):
+    """A coarse 3D dam break (dx 14.6 mm, 2,000 fluid) through the runner to t = 0.2 s, past
+    the front's impact on the barrier (t = 0.14 s): no particle lost, and no kick.  The bound
+    on the fastest fluid, 12 m/s, is 3.5 times the surge front's 2 sqrt(g 2L) = 3.4 m/s (impact
+    jets reach 2-3 times it).  Measured: 8.6 m/s (at t = 0.13 s); with the 2D defaults of the
+    cone test (cone_directions normal, cone_spray 0) the jet over the barrier kicks to 25 m/s
+    at t = 0.156 s.  The run folder has its 3D frames (video, a still) and VTK fields."""
+    import json
     from taichi_fpm import cli
     from taichi_fpm.render import load_png
     rc = cli.main(["run", "scenes/dam_break_3d_obstacle.yaml", "--set", "discretisation.dx=0.0146",
                    "--set", "output.stills=[0.0]", "--set", "output.resolution=[320,240]",
-                   "--set", "output.fields=[vtk]", "--end-time", "0.06", "--out", str(tmp_path),
+                   "--set", "output.fields=[vtk]", "--end-time", "0.2", "--out", str(tmp_path),
                    "--quiet"])
     assert rc == 0
     st = np.load(tmp_path / "final_state.npz")
     fl = st["kind"] == FLUID
-    assert int(st["step"]) == 60 and np.isfinite(st["v"]).all()
-    x0_top, x0_front = 0.292 - 0.0073, 0.146 - 0.0073          # initial lattice extremes
-    # the column has started to spread along x and to fall, and stays symmetric-ish in y
-    assert st["x"][fl, 0].max() > x0_front + 0.0146
-    assert st["x"][fl, 2].max() < x0_top
-    assert abs(st["v"][fl, 1]).max() < 0.2 * abs(st["v"][fl, 0]).max()
+    assert fl.sum() > 1900 and np.isfinite(st["v"]).all()     # none escaped
+    steps = [json.loads(s) for s in (tmp_path / "steps.jsonl").read_text().splitlines()]
+    assert max(s["umax"] for s in steps) < 12.0
+    assert steps[-1]["escaped"] == 0
+    x0_top = 0.292 - 0.0073                                     # initial lattice top
+    assert st["x"][fl, 0].max() > 0.304                          # water beyond the barrier
+    assert st["x"][fl, 2].max() < x0_top                         # the column has fallen
     img = load_png(tmp_path / "still_t0.000.png")
     assert img.shape == (240, 320, 3) and (img != 255).any()
     assert (tmp_path / "animation.mp4").stat().st_size > 0
