@@ -95,8 +95,12 @@ def run_sweep(scene_path: str, sweep: str, fixed: list[str], out: Path | None = 
     jobs = max(1, int(jobs))
     env = dict(os.environ)
     env.setdefault("TAICHI_FPM_THREADS", str(max(1, (os.cpu_count() or 2) // jobs)))
+    if not overwrite and any(out.glob("run_*/summary.json")):
+        raise SweepError(f"{out} already holds a sweep's runs: give --overwrite to replace them "
+                         f"or --out another folder")
     (out / "sweep.json").write_text(json.dumps(
-        {"scene": str(scene_path), "key": key, "values": values, "fixed": fixed}, indent=1))
+        {"scene": str(Path(scene_path).resolve()), "key": key, "values": values,
+         "fixed": fixed}, indent=1))
     pending = list(enumerate(values))
     running: list = []
     done: dict = {}
@@ -172,7 +176,7 @@ def report_sweeps(dirs: list, out: Path, echo=print) -> int:
                 row["exit_code"] = json.loads((folder / "summary.json").read_text())["exit_code"]
             except (OSError, ValueError, KeyError):
                 row["exit_code"] = None
-            by_value[v] = row
+            by_value[round(v, 10)] = row     # 0.1:0.6:6 gives 0.30000000000000004
     if not by_value:
         raise SweepError("no run folders in " + ", ".join(map(str, dirs)))
     rows = [by_value[v] for v in sorted(by_value)]

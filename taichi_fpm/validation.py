@@ -536,8 +536,9 @@ def crest_time(t, y, still: float, top: float = 0.9) -> float:
 def crest_speed(t, gauges: dict, still: float | None = None) -> float:
     """Crest speed from the crest times (``crest_time``) at two or more gauges
     ({x: elevation series}); the slope of a least-squares line x(t_crest).  ``still`` is the
-    still-water level; by default each series' first finite sample."""
-    xs = sorted(gauges)
+    still-water level; by default each series' first finite sample.  Gauges that never read
+    a surface (all NaN) are left out."""
+    xs = sorted(x for x in gauges if np.isfinite(np.asarray(gauges[x], dtype=float)).any())
     if len(xs) < 2:
         return float("nan")
     tc = []

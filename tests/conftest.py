@@ -9,7 +9,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 _worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-os.environ.setdefault("TAICHI_FPM_CACHE", str(ROOT / ".ti_cache" / (_worker or "main")))
+_cache = os.environ.get("TAICHI_FPM_CACHE", str(ROOT / ".ti_cache"))
+os.environ["TAICHI_FPM_CACHE"] = os.path.join(_cache, _worker or "main")
 if _worker:  # one kernel thread per worker: the workers already fill the cores
     os.environ.setdefault("TAICHI_FPM_THREADS", "1")
 

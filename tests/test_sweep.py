@@ -68,3 +68,14 @@ def test_sweep_report_joins_folders_later_ones_winning(tmp_path, capsys):
     assert "RMS vs Chan & Street" in out and "crest speed against sqrt(g (H + d))" in out
     with pytest.raises(SweepError, match="sweep.json"):
         report_sweeps([tmp_path / "joint"], tmp_path / "x")
+
+
+def test_sweep_refuses_a_folder_with_runs_unless_overwrite(tmp_path):
+    """A new sweep.json over old runs would label them with the new values."""
+    from taichi_fpm.sweep import run_sweep
+    (tmp_path / "run_00").mkdir()
+    (tmp_path / "run_00" / "summary.json").write_text("{}")
+    with pytest.raises(SweepError, match="--overwrite"):
+        run_sweep("scenes/solitary_wave.yaml", "motions[0].height_ratio=0.2,0.3", [],
+                  out=tmp_path, echo=lambda *a: None)
+    assert not (tmp_path / "sweep.json").exists()

@@ -212,3 +212,7 @@ def test_crest_speed_of_a_sampled_noisy_solitary_wave():
     y[:10] = np.nan
     assert v.crest_time(t, y, d) == pytest.approx((1.5) / c, abs=1e-3)
     assert v.crest_speed(t, {1.0: y}) != v.crest_speed(t, {1.0: y})    # one gauge: NaN
+    clean = {x: d + H / np.cosh(k * (x - c * t + 0.5)) ** 2 for x in (0.8, 1.0, 1.2)}
+    assert v.crest_speed(t, clean) == pytest.approx(c, rel=0.005)       # still = first sample
+    clean[1.4] = np.full(t.size, np.nan)                                 # a dry gauge: left out
+    assert v.crest_speed(t, clean) == pytest.approx(c, rel=0.005)
