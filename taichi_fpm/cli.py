@@ -182,9 +182,8 @@ def _validate_dam_break(scene, pr, out):
 
 
 def _validate_wave(scene, pr):
-    import math
     import numpy as np
-    from .validation import crest_speed, crest_time, su_mirie_runup
+    from .validation import crest_speed, crest_time, solitary_speed, su_mirie_runup
     m = next(m for m in scene.motions if m.type == "piston_solitary")
     d, e = m.depth, m.height_ratio
     g = float(np.linalg.norm(scene.gravity))
@@ -199,7 +198,7 @@ def _validate_wave(scene, pr):
             print(f"  gauge x = {x:g} m: crest {crest:.4g} m = {crest / (e * d):.3f} H at "
                   f"t = {crest_time(pr['t'], pr[name], d):.4f} s (top-10 % fit; largest "
                   f"sample at {pr['t'][k]:.3f} s)")
-    c_theory = math.sqrt(g * d * (1 + e))
+    c_theory = solitary_speed(e, d, g)
     c = crest_speed(pr["t"], gauges, still=d)
     if np.isfinite(c):
         print(f"  crest speed {c:.4g} m/s; sqrt(g (H + d)) = {c_theory:.4g} m/s "
@@ -342,7 +341,7 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep-report", help="one table and run-up plot from several sweep "
                        "folders of one key (their runs analysed again)")
-    p.add_argument("dirs", nargs="+", metavar="SWEEP_DIR", help="sweep folders (sweep.csv)")
+    p.add_argument("dirs", nargs="+", metavar="SWEEP_DIR", help="sweep folders (each with its sweep.json)")
     p.add_argument("--out", metavar="DIR", required=True, help="folder for the joint "
                    "sweep.csv and runup.png")
     p.set_defaults(func=cmd_sweep_report)

@@ -65,7 +65,7 @@ def summarise(run_dir: Path, scene) -> dict:
     if "runup" in pr and np.isfinite(pr["runup"]).any():
         k = int(np.nanargmax(pr["runup"]))
         out.update(R_over_d=(pr["runup"][k] - d) / d, t_runup=pr["t"][k])
-    from .validation import crest_speed, crest_time
+    from .validation import crest_speed, crest_time, solitary_speed
     gauges = {}
     for name in pr:
         if name.startswith("gauge_") and np.isfinite(pr[name]).any():
@@ -76,9 +76,9 @@ def summarise(run_dir: Path, scene) -> dict:
     if len(gauges) >= 2:
         out["crest_speed"] = crest_speed(pr["t"], gauges, still=d)
         wave = next((m for m in scene.motions if m.type == "piston_solitary"), None)
-        if wave is not None:   # the first-order solitary-wave speed sqrt(g (H + d))
-            g = float(np.linalg.norm(scene.gravity))
-            out["crest_speed_theory"] = float(np.sqrt(g * wave.depth * (1 + wave.height_ratio)))
+        if wave is not None:
+            out["crest_speed_theory"] = solitary_speed(wave.height_ratio, wave.depth,
+                                                       float(np.linalg.norm(scene.gravity)))
     return out
 
 

@@ -511,6 +511,11 @@ def peaks_per_period(t, y, period: float) -> list[tuple[int, float, float]]:
     return out
 
 
+def solitary_speed(height_ratio: float, depth: float, g: float = 9.81) -> float:
+    """The first-order solitary-wave speed sqrt(g (H + d)) the crest speed is judged by."""
+    return math.sqrt(g * depth * (1.0 + height_ratio))
+
+
 def crest_time(t, y, still: float, top: float = 0.9) -> float:
     """Time of the crest of a pulse y(t) over the level ``still``: the vertex of a least-squares
     parabola through the contiguous samples around the maximum that stand above
