@@ -279,6 +279,17 @@ def cmd_sweep_report(args) -> int:
         return 2
 
 
+def cmd_stills(args) -> int:
+    from .montage import MontageError, montage
+    try:
+        out = montage(args.run_dir, args.out, args.times, args.columns, args.shrink)
+    except (MontageError, OSError) as e:
+        _err(f"stills: {e}")
+        return 2
+    print(f"wrote {out}")
+    return 0
+
+
 # -- main ---------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-fpm", description="Finite Pointset Method "
@@ -345,6 +356,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", required=True, help="folder for the joint "
                    "sweep.csv and runup.png")
     p.set_defaults(func=cmd_sweep_report)
+
+    p = sub.add_parser("stills", help="tile a run's stills (still_tT.png) into one picture")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run folder")
+    p.add_argument("--out", metavar="FILE", help="PNG to write (default RUN_DIR/stills.png)")
+    p.add_argument("--times", type=float, nargs="+", metavar="T",
+                   help="the stills to use, by time in s (default all, in time order)")
+    p.add_argument("--columns", type=int, default=3, help="tiles per row (default 3)")
+    p.add_argument("--shrink", type=int, default=2,
+                   help="shrink each still by this integer factor (default 2)")
+    p.set_defaults(func=cmd_stills)
 
     p = sub.add_parser("scene-docs", help="print the scene-file key reference (markdown)")
     p.add_argument("--write", metavar="FILE", help="replace the table after the line "

@@ -116,6 +116,36 @@ def test_run_writes_the_run_folder(tank_run):
     assert s["arch"]["precision"] == "f64" and set(s["timings_s"]) >= {"ppe", "stencils"}
 
 
+def test_stills_tiles_the_run_stills_in_time_order(tank_run, tmp_path, capsys):
+    """`taichi-fpm stills`: each tile is its still shrunk by block means, in time order;
+    a time the run has no still for is refused, naming the times it has."""
+    from taichi_fpm.montage import shrink
+    from taichi_fpm.render import load_png
+    _, out = tank_run
+    sheet_path = tmp_path / "sheet.png"
+    assert cli.main(["stills", str(out), "--out", str(sheet_path), "--times", "0.04", "0",
+                     "--columns", "2", "--shrink", "2"]) == 0
+    sheet = load_png(sheet_path)
+    tiles = [shrink(load_png(out / n), 2) for n in ("still_t0.040.png", "still_t0.000.png")]
+    h, w = tiles[0].shape[:2]
+    assert sheet.shape == (8 + h + 8, 8 + 2 * (w + 8), 3)
+    assert np.array_equal(sheet[8:8 + h, 8:8 + w], tiles[0])
+    assert np.array_equal(sheet[8:8 + h, 16 + w:16 + 2 * w], tiles[1])
+    assert np.all(sheet[:8] == 255)
+    assert cli.main(["stills", str(out), "--times", "0.5"]) == 2
+    assert "no still at t = 0.5 s (stills at 0, 0.04)" in capsys.readouterr().err
+    assert cli.main(["stills", str(tmp_path)]) == 2
+    assert "no still_t*.png" in capsys.readouterr().err
+
+
+def test_shrink_is_a_block_mean():
+    from taichi_fpm.montage import shrink
+    a = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+    b = shrink(a, 2)
+    assert b.shape == (2, 3, 3)
+    assert b[1, 2, 0] == round(a[2:4, 4:6, 0].mean())
+
+
 def test_run_no_video(tmp_path):
     rc = cli.main(["run", TANK, *COARSE, "--end-time", "0.005", "--out", str(tmp_path),
                    "--no-video", "--quiet"])
