@@ -171,6 +171,7 @@ def _validate_dam_break(scene, pr, out):
     print(fe.format())
     print("\nresidual column height against Martin & Moyce (1952), tau = t sqrt(g/L), H = h/2L")
     print(he.format())
+    _print_slosh(scene, pr)
     png = out / "validation.png"
     try:
         plot_dam_break(pr["t"], pr["front"], pr["residual_height"], L, g, path=png,
@@ -179,6 +180,21 @@ def _validate_dam_break(scene, pr, out):
         print(f"\nplot: {png}")
     except ImportError as e:
         _err(str(e))
+
+
+def _print_slosh(scene, pr):
+    """After the surge: when the water piles against each end wall (centroid extrema); the
+    3D barrier case beside the times the paper's own simulation gives."""
+    from .validation import PAPER_3D_WALL_IMPACTS, slosh_extrema
+    ext = slosh_extrema(pr["t"], pr["centroid_x"])
+    if not ext:
+        return
+    print("\nsloshing after the surge: the water's centroid furthest right / left")
+    for t, x, side in ext:
+        print(f"  t = {t:.3f} s  centroid x = {x:.4f} m  ({side} wall)")
+    if scene.dimension == 3 and scene.obstacles:
+        print("  paper (Lu et al. 2016, its own simulation, no experiment): "
+              + ", ".join(f"{side} wall at about {t:g} s" for side, t in PAPER_3D_WALL_IMPACTS))
 
 
 def _validate_wave(scene, pr):

@@ -511,6 +511,35 @@ def peaks_per_period(t, y, period: float) -> list[tuple[int, float, float]]:
     return out
 
 
+#: Lu et al. (2016) §3.1.2, of their own 3D barrier simulation (no experiment): the water
+#: rolling back from the right wall "impacts the left wall" at "about 1.1 s", and "slams the
+#: right wall" again at 1.8 s.
+PAPER_3D_WALL_IMPACTS = (("left", 1.1), ("right", 1.8))
+
+
+def slosh_extrema(t, centroid_x, window: float = 0.15, t_from: float = 0.3):
+    """[(t, x, "right" | "left")]: the times after ``t_from`` at which the water's centroid
+    is furthest right (a maximum) or left (a minimum) within +-``window`` s, i.e. when the
+    sloshing mass is piled against a wall.  Extrema within ``window`` of the record's ends
+    are left out (the true extremum may lie outside it)."""
+    t, x = _series(t, centroid_x, "centroid")
+    ok = np.isfinite(x)
+    t, x = t[ok], x[ok]
+    out = []
+    for k in np.flatnonzero((t >= t_from) & (t >= t[0] + window) & (t <= t[-1] - window)):
+        near = np.abs(t - t[k]) <= window
+        if x[k] >= x[near].max() and x[k] > x[near].min():
+            side = "right"
+        elif x[k] <= x[near].min() and x[k] < x[near].max():
+            side = "left"
+        else:
+            continue
+        if out and out[-1][2] == side and t[k] - out[-1][0] <= window:
+            continue         # a flat top: keep its first sample
+        out.append((float(t[k]), float(x[k]), side))
+    return out
+
+
 def solitary_speed(height_ratio: float, depth: float, g: float = 9.81) -> float:
     """The first-order solitary-wave speed sqrt(g (H + d)) the crest speed is judged by."""
     return math.sqrt(g * depth * (1.0 + height_ratio))

@@ -216,3 +216,25 @@ def test_crest_speed_of_a_sampled_noisy_solitary_wave():
     assert v.crest_speed(t, clean) == pytest.approx(c, rel=0.005)       # still = first sample
     clean[1.4] = np.full(t.size, np.nan)                                 # a dry gauge: left out
     assert v.crest_speed(t, clean) == pytest.approx(c, rel=0.005)
+
+
+def test_slosh_extrema_find_each_wall_in_turn():
+    """A damped cosine centroid, sampled at 300 Hz with 0.01 mm noise (the coarse 3D run's
+    scatter about a smooth fit: 0.012 mm): every extremum after 0.3 s is found, alternating
+    right / left, within 10 ms of its time -- the noise alone moves the largest sample near
+    the flat top by up to sqrt(2 * 3 sigma / |x''|) = 10 ms at the last, weakest one (the
+    paper states its times to 0.1 s); none within the window of the record's ends."""
+    from taichi_fpm.validation import slosh_extrema
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 2.5, 1.0 / 300.0)
+    T, t1 = 1.15, 0.55
+    x = 0.28 + 0.04 * np.exp(-0.3 * t) * np.cos(2 * np.pi * (t - t1) / T)
+    x += 1e-5 * rng.standard_normal(t.size)
+    ext = slosh_extrema(t, x)
+    assert [e[2] for e in ext] == ["right", "left", "right", "left"]
+    # the damping moves a damped cosine's extrema earlier by atan(0.3 / w) / w = 10 ms
+    w = 2 * np.pi / T
+    exact = t1 + T / 2 * np.arange(4) - np.arctan(0.3 / w) / w
+    assert np.allclose([e[0] for e in ext], exact, atol=0.01)
+    assert slosh_extrema(t[t < 0.62], x[t < 0.62]) == []     # 0.55 is within 0.15 s of the end
+    assert slosh_extrema(t, np.full(t.size, 0.3)) == []      # still water: no extremum
