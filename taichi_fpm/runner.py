@@ -267,6 +267,10 @@ def start_backend(arch: str | None, precision: str, announce=None) -> backend.Ba
     return backend.init(arch, precision, announce=announce)
 
 
+def still_name(t: float) -> str:
+    return f"still_t{t:.3f}.png"
+
+
 class RunFolderError(RuntimeError):
     """The run folder cannot be used: it holds another run, or it cannot be written."""
 
@@ -317,7 +321,7 @@ class Outputs:
     that lets a resumed run continue the same files."""
 
     def __init__(self, scene: Scene, out: Path, end: float, video: bool, log,
-                 position: dict | None = None, bodies=None):
+                 position: dict | None = None, bodies=None, start: float = 0.0):
         self.scene, self.out, self.log = scene, out, log
         self.bodies = bodies if bodies else None    # moving solids: drawn where they are
         o = scene.output
@@ -327,8 +331,12 @@ class Outputs:
         pos = position or {}
         self.next_k, self.next_p = pos.get("next_k", 0), pos.get("next_p", 0)
         self.n_frames, self.n_fields = pos.get("n_frames", 0), pos.get("n_fields", 0)
-        self.stills = sorted(s for s in pos.get("stills", o.stills) if s <= end + 1e-12)
+        # A resumed run draws the scene's stills from the resume time on, not the list the
+        # checkpoint kept: that one was cut at the earlier run's end time (and the stills may
+        # have changed).  The one at the resume time itself was drawn before the checkpoint.
         self.stills_written = list(pos.get("stills_written", []))
+        self.stills = sorted(s for s in o.stills if start - self.eps <= s <= end + 1e-12
+                             and still_name(s) not in self.stills_written)
         if position:
             for name, size in position["sizes"].items():   # drop what followed the checkpoint
                 with open(out / name, "r+b") as f:
@@ -373,8 +381,7 @@ class Outputs:
     def position(self) -> dict:
         self.steps_f.flush()
         return {"next_k": self.next_k, "next_p": self.next_p, "n_frames": self.n_frames,
-                "n_fields": self.n_fields, "stills": self.stills,
-                "stills_written": self.stills_written,
+                "n_fields": self.n_fields, "stills_written": self.stills_written,
                 "pvd": self.pvd.entries if self.pvd else None,
                 "sizes": {"steps.jsonl": self.steps_f.tell(),
                           "probes.csv": os.path.getsize(self.out / "probes.csv")}}
@@ -424,7 +431,7 @@ class Outputs:
             self.stills.remove(s)
             if img is not None:
                 from .render import save_png
-                name = f"still_t{s:.3f}.png"
+                name = still_name(s)
                 save_png(img, self.out / name)
                 self.stills_written.append(name)
 
@@ -553,7 +560,7 @@ class _Run:
         log(f"{'next' if self.ck else 'expected first'} dt = {sim.dt:.3e} s; end time "
             f"{self.end:g} s; outputs every {1.0 / scene.output.fps:.4g} s")
         self.outputs = Outputs(scene, self.out, self.end, self.video, log, position,
-                               bodies=self.sim.bodies)
+                               bodies=self.sim.bodies, start=sim.t)
         ci = scene.output.checkpoint_interval
         self.next_c = int(math.floor(sim.t / ci + 1e-9)) + 1 if ci > 0 else None
         if self.ck is None:

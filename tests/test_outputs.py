@@ -1,8 +1,9 @@
 """What a run folder holds: per-frame particle data (VTK, npz), checkpoints and --resume, run
 metadata, refusal to overwrite, and a disk that fills up.
 
-Three short runs of the coarse dam break (dx = 14.6 mm, 200 fluid particles, 40 steps): A to
-t = 0.04 s; B to 0.02 s and then resumed to 0.04 s; C to 0.04 s again.  A and B must agree bit
+Three short runs of the coarse dam break (dx = 14.6 mm, 200 fluid particles, 40 steps, stills
+at 0.01 and 0.03 s): A to t = 0.04 s; B to 0.02 s and then resumed to 0.04 s; C to 0.04 s
+again.  A and B must agree bit
 for bit (resume), and so must A and C (determinism).
 """
 import hashlib
@@ -21,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DAM = str(ROOT / "scenes" / "dam_break_2d.yaml")
 OPTS = ["--set", "discretisation.dx=0.0146", "--set", "output.resolution=[320,240]",
         "--set", "output.checkpoint_interval=0.01", "--set", "output.fields=[vtk,npz]",
-        "--set", "output.fps=60", "--quiet"]
+        "--set", "output.fps=60", "--set", "output.stills=[0.01,0.03]", "--quiet"]
 
 
 def run(*args):
@@ -70,6 +71,9 @@ def test_resumed_run_matches_the_uninterrupted_one_bitwise(runs):
     counts = [iio.get_reader(str(f / "animation.mp4"), format="FFMPEG").count_frames()
               for f in (a, b)]
     assert counts == [3, 3]          # the video was continued, not restarted
+    # the still after B's first end time (0.02 s) is drawn by the resumed run, as in A
+    for name in ("still_t0.010.png", "still_t0.030.png"):
+        assert (b / name).read_bytes() == (a / name).read_bytes(), name
     log = (b / "log.txt").read_text()
     assert "resumed from" in log and "t = 0.02000 s, step 20" in log
     sb = json.loads((b / "summary.json").read_text())
