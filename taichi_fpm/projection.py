@@ -372,12 +372,17 @@ class Projection:
                     self.f.state[i].v = self.f.u_tilde[i]
 
     @ti.kernel
-    def collide(self, distance: float, restitution: float, guard: float):
+    def collide(self, distance: float, restitution: float, guard: float, first: ti.i32):
         """Pair collision guard (after Koshizuka's MPS collision model): fluid pairs closer
         than `distance` lose (1 + e)/2 of their approaching normal relative velocity and are
         pushed apart to that distance.  Pile-ups closer than ~dx/2 make every MLS stencil
-        around them ill-conditioned (the corner impacts of the dam break)."""
-        self.f.diag[D_COLLISIONS] = 0.0
+        around them ill-conditioned (the corner impacts of the dam break).  Each particle
+        takes half of a pair's push, and the penetration guard then undoes what a wall
+        forbids: a particle pinned in a corner keeps its place, and its partner keeps coming
+        at (1 - e)/2 of its speed.  Further passes (``first`` = 0; the pairs are counted in
+        the first) push the partner again."""
+        if first:
+            self.f.diag[D_COLLISIONS] = 0.0
         for i in range(self.f.n[None]):
             dv = ti.Vector.zero(float, self.dim)
             dx = ti.Vector.zero(float, self.dim)
@@ -398,7 +403,8 @@ class Projection:
                             if vn < 0.0:
                                 dv -= 0.5 * (1.0 + restitution) * vn * e
                             dx += 0.5 * (distance - d) * e
-                            self.f.diag[D_COLLISIONS] += 1.0
+                            if first:
+                                self.f.diag[D_COLLISIONS] += 1.0
             self.f.u_tilde[i] = dv
             self.f.shift[i] = dx
         for i in range(self.f.n[None]):

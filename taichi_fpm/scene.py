@@ -113,6 +113,11 @@ class Discretisation:
     collision: float = key(0.5, kind="float", minimum=0.0, maximum=1.0,
                            doc="fluid pairs closer than this fraction of dx collide "
                                "(restitution 0.2) and are pushed apart; 0 = off")
+    collision_passes: int = key(1, kind="int", positive=True, maximum=8,
+                                doc="passes of the collision guard a step, each after the "
+                                    "penetration guard of the last: a partner pinned to a "
+                                    "wall (in a corner) takes none of a pass's push, so one "
+                                    "pass leaves the free particle approaching it")
     pivot_tolerance: float = key(0.0, kind="float", minimum=0.0, maximum=0.5,
                                  doc="a Cholesky pivot below this fraction of its diagonal "
                                      "makes the fit fall back (0 = 1e-6 in f64, 1e-4 in f32)")

@@ -284,8 +284,9 @@ class Simulation:
         if sc.shifting.velocity_filter > 0:
             self.proj.smooth_velocity(sc.shifting.velocity_filter)
         if sc.discretisation.collision > 0:
-            self.proj.collide(sc.discretisation.collision * self.dx, 0.2,
-                              sc.discretisation.wall_guard * self.dx)
+            for k in range(sc.discretisation.collision_passes):
+                self.proj.collide(sc.discretisation.collision * self.dx, 0.2,
+                                  sc.discretisation.wall_guard * self.dx, int(k == 0))
         t5 = clock()
         for k, a, b in zip(PHASES, (t0, t1, t2, t3, t4), (t1, t2, t3, t4, t5)):
             self.timings[k] += b - a
