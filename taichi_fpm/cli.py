@@ -377,7 +377,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", metavar="RUN_DIR", help="run folder")
     p.add_argument("--out", metavar="FILE", help="PNG to write (default RUN_DIR/stills.png)")
     p.add_argument("--times", type=float, nargs="+", metavar="T",
-                   help="the stills to use, by time in s (default all, in time order)")
+                   help="the stills to use, by time in s, tiled in this order (default all, "
+                        "in time order); put RUN_DIR before --times")
     p.add_argument("--columns", type=int, default=3, help="tiles per row (default 3)")
     p.add_argument("--shrink", type=int, default=2,
                    help="shrink each still by this integer factor (default 2)")

@@ -69,8 +69,15 @@ def flatten(d: dict, prefix: str = "") -> dict:
 
 def incompatible(saved: dict, current: dict) -> list[str]:
     """Keys whose values differ between two ``scene_parameters`` (other than the ones a
-    resumed run may change: the end time and the outputs)."""
+    resumed run may change: the end time and the outputs).  A key that ``saved`` lacks (the
+    checkpoint predates it) reads as its default: a new key's default keeps the old
+    behaviour."""
+    from .scene import REQUIRED, key_default
     a, b = flatten(saved), flatten(current)
+    for k in set(b) - set(a):
+        d = key_default(k)
+        if d is not REQUIRED:
+            a[k] = d
     keys = sorted(set(a) | set(b))
     return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in keys
             if a.get(k) != b.get(k) and not any(k == c or (c.endswith(".") and k.startswith(c))

@@ -1,4 +1,5 @@
-"""One picture from a run's stills: the ``still_tT.png`` files tiled in time order.
+"""One picture from a run's stills: the ``still_tT.png`` files tiled, in time order or in the
+order asked for.
 
 Each still already carries its time and colour bar (the renderer draws them), so tiling is
 all there is: pick the stills, shrink each by an integer factor (block mean, no resampling
@@ -30,8 +31,8 @@ def stills_in(run_dir: Path) -> dict[float, Path]:
 
 
 def pick(available: dict[float, Path], times, run_dir) -> list[Path]:
-    """The stills at ``times`` (all of them if None); a time the run has no still for is an
-    error naming the ones it has."""
+    """The stills at ``times``, in that order (all of them in time order if None); a time
+    the run has no still for is an error naming the ones it has."""
     if not available:
         raise MontageError(f"{run_dir}: no still_t*.png (the scene's output.stills)")
     if times is None:
@@ -78,7 +79,13 @@ def montage(run_dir, out=None, times=None, columns: int = 3, shrink_by: int = 2)
         raise MontageError("--columns and --shrink must be at least 1")
     run_dir = Path(run_dir)
     paths = pick(stills_in(run_dir), times, run_dir)
-    imgs = [shrink(load_png(p), shrink_by) for p in paths]
+    imgs = []
+    for p in paths:
+        img = load_png(p)
+        if min(img.shape[:2]) < shrink_by:
+            raise MontageError(f"--shrink {shrink_by} is larger than {p.name} "
+                               f"({img.shape[1]} x {img.shape[0]} px)")
+        imgs.append(shrink(img, shrink_by))
     out = Path(out) if out is not None else run_dir / "stills.png"
     save_png(tile(imgs, min(columns, len(imgs))), out)
     return out

@@ -337,6 +337,11 @@ class Outputs:
         self.stills_written = list(pos.get("stills_written", []))
         self.stills = sorted(s for s in o.stills if start - self.eps <= s <= end + 1e-12
                              and still_name(s) not in self.stills_written)
+        past = [s for s in o.stills if s < start - self.eps
+                and still_name(s) not in self.stills_written]
+        if past:
+            log(f"stills at {', '.join(f'{s:g}' for s in past)} s lie before the resume time "
+                f"({start:.4g} s): not drawn")
         if position:
             for name, size in position["sizes"].items():   # drop what followed the checkpoint
                 with open(out / name, "r+b") as f:
@@ -382,6 +387,7 @@ class Outputs:
         self.steps_f.flush()
         return {"next_k": self.next_k, "next_p": self.next_p, "n_frames": self.n_frames,
                 "n_fields": self.n_fields, "stills_written": self.stills_written,
+                "stills": self.stills,        # unread since 0a4631d; older versions need it
                 "pvd": self.pvd.entries if self.pvd else None,
                 "sizes": {"steps.jsonl": self.steps_f.tell(),
                           "probes.csv": os.path.getsize(self.out / "probes.csv")}}

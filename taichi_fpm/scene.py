@@ -879,6 +879,23 @@ def apply_override(data, text: str, source: str):
     return data
 
 
+def key_default(path: str):
+    """The default of a plain scene key given by its dotted path (``solver.clamp_negative``);
+    REQUIRED for a required key, a section, a list, or a path that names no key."""
+    cls, parts = Scene, path.split(".")
+    for i, name in enumerate(parts):
+        f = {x.name: x for x in fields(cls)}.get(name)
+        if f is None:
+            return REQUIRED
+        if f.metadata.get("kind") == "section":
+            if i == len(parts) - 1:
+                return REQUIRED
+            cls = _cls(cls, name)
+            continue
+        return f.default if i == len(parts) - 1 else REQUIRED
+    return REQUIRED
+
+
 # ----------------------------------------------------------------------------- documentation
 def _doc_rows(cls, prefix, rows):
     for f in fields(cls):

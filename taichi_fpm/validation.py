@@ -520,11 +520,14 @@ PAPER_3D_WALL_IMPACTS = (("left", 1.1), ("right", 1.8))
 def slosh_extrema(t, centroid_x, window: float = 0.15, t_from: float = 0.3):
     """[(t, x, "right" | "left")]: the times after ``t_from`` at which the water's centroid
     is furthest right (a maximum) or left (a minimum) within +-``window`` s, i.e. when the
-    sloshing mass is piled against a wall.  Extrema within ``window`` of the record's ends
-    are left out (the true extremum may lie outside it)."""
+    sloshing mass is piled against a wall; the sides alternate (of two in a row on one side,
+    the more extreme is kept; on a flat top, the first).  Extrema within ``window`` of the
+    record's ends are left out (the true extremum may lie outside it)."""
     t, x = _series(t, centroid_x, "centroid")
     ok = np.isfinite(x)
     t, x = t[ok], x[ok]
+    if t.size < 3:
+        return []
     out = []
     for k in np.flatnonzero((t >= t_from) & (t >= t[0] + window) & (t <= t[-1] - window)):
         near = np.abs(t - t[k]) <= window
@@ -534,8 +537,10 @@ def slosh_extrema(t, centroid_x, window: float = 0.15, t_from: float = 0.3):
             side = "left"
         else:
             continue
-        if out and out[-1][2] == side and t[k] - out[-1][0] <= window:
-            continue         # a flat top: keep its first sample
+        if out and out[-1][2] == side:   # a flat top, or a plateau longer than 2 windows:
+            if (x[k] > out[-1][1]) == (side == "right"):   # keep the more extreme sample
+                out[-1] = (float(t[k]), float(x[k]), side)
+            continue
         out.append((float(t[k]), float(x[k]), side))
     return out
 

@@ -116,9 +116,10 @@ def test_run_writes_the_run_folder(tank_run):
     assert s["arch"]["precision"] == "f64" and set(s["timings_s"]) >= {"ppe", "stencils"}
 
 
-def test_stills_tiles_the_run_stills_in_time_order(tank_run, tmp_path, capsys):
-    """`taichi-fpm stills`: each tile is its still shrunk by block means, in time order;
-    a time the run has no still for is refused, naming the times it has."""
+def test_stills_tiles_the_chosen_stills_in_their_order(tank_run, tmp_path, capsys):
+    """`taichi-fpm stills`: each tile is its still shrunk by block means, in the order of
+    --times; a time the run has no still for, or a shrink larger than a still, is refused
+    with a message."""
     from taichi_fpm.montage import shrink
     from taichi_fpm.render import load_png
     _, out = tank_run
@@ -136,6 +137,8 @@ def test_stills_tiles_the_run_stills_in_time_order(tank_run, tmp_path, capsys):
     assert "no still at t = 0.5 s (stills at 0, 0.04)" in capsys.readouterr().err
     assert cli.main(["stills", str(tmp_path)]) == 2
     assert "no still_t*.png" in capsys.readouterr().err
+    assert cli.main(["stills", str(out), "--shrink", "1000"]) == 2
+    assert "--shrink 1000 is larger than still_t0.000.png (320 x 240 px)" in capsys.readouterr().err
 
 
 def test_shrink_is_a_block_mean():

@@ -159,6 +159,21 @@ def test_resume_refuses_another_scene_or_no_checkpoint(runs, tmp_path, capsys):
     assert "no checkpoint there" in capsys.readouterr().err
 
 
+def test_a_checkpoint_older_than_a_key_reads_it_as_its_default():
+    """A checkpoint written before a key existed lacks it: resuming with the key at its
+    default (the old behaviour) is the same scene; with another value it is not."""
+    from taichi_fpm import metadata
+    from taichi_fpm.scene import load_scene
+    now = metadata.scene_parameters(load_scene(DAM))
+    old = json.loads(json.dumps(now))
+    del old["discretisation"]["collision_passes"]
+    assert metadata.incompatible(old, now) == []
+    other = metadata.scene_parameters(load_scene(DAM, ["discretisation.collision_passes=3"]))
+    assert metadata.incompatible(old, other) == ["discretisation.collision_passes: 1 -> 3"]
+    del old["discretisation"]["dx"]                      # a required key has no default
+    assert metadata.incompatible(old, now) == ["discretisation.dx: None -> 0.0027"]
+
+
 def test_unwritable_run_folder(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")

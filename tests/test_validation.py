@@ -238,3 +238,7 @@ def test_slosh_extrema_find_each_wall_in_turn():
     assert np.allclose([e[0] for e in ext], exact, atol=0.01)
     assert slosh_extrema(t[t < 0.62], x[t < 0.62]) == []     # 0.55 is within 0.15 s of the end
     assert slosh_extrema(t, np.full(t.size, 0.3)) == []      # still water: no extremum
+    assert slosh_extrema(t, np.full(t.size, np.nan)) == []   # no centroid at all
+    square = np.where((t % 1.0) < 0.5, 0.2, 0.3)            # plateaus of 0.5 s > 2 windows
+    sides = [e[2] for e in slosh_extrema(t, square)]
+    assert sides and all(a != b for a, b in zip(sides, sides[1:]))
