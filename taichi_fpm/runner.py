@@ -224,7 +224,8 @@ class Progress:
         w0, t0, s0 = self.ref
         el = now - w0
         rate = (steps - s0) / el if el > 0 else 0.0
-        left = (self.end - t) * el / (t - t0) if t > t0 else float("nan")
+        # The last step overshoots the end time by up to a dt: nothing is left then.
+        left = max(self.end - t, 0.0) * el / (t - t0) if t > t0 else float("nan")
         line = (f"t = {t:.4f} / {self.end:g} s  step {steps}  {rate:.1f} steps/s  "
                 f"~{_fmt_time(left)} left")
         if self.tty:

@@ -201,3 +201,20 @@ def test_full_disk_keeps_the_last_checkpoint(tmp_path, monkeypatch):
     ck = checkpoint.load(tmp_path)
     assert ck["meta"]["step"] == 10 and not (tmp_path / "checkpoint.npz.part").exists()
     assert len(read_probes(tmp_path / "probes.csv")["t"]) > 0
+
+
+def test_progress_line_never_counts_below_zero(monkeypatch):
+    """The last step overshoots the end time by up to a dt; the line then says 0 s left (the
+    3D run's last line read "~-2s left")."""
+    import io
+    from taichi_fpm import runner
+    clock = iter([0.0, 10.0, 20.0])
+    monkeypatch.setattr(runner.time, "perf_counter", lambda: next(clock))
+    out = io.StringIO()
+    p = runner.Progress(end=1.0, stream=out)
+    p.update(0.0, 0)                       # reference point: compilation excluded
+    p.update(0.5, 5, force=True)
+    p.update(1.05, 10, force=True)         # old formula: -0.95 s, printed "-1s"
+    lines = out.getvalue().splitlines()
+    assert lines[0].endswith("~10s left"), lines
+    assert lines[1].endswith("~0s left"), lines
