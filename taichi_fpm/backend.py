@@ -31,6 +31,10 @@ class Backend:
 _current: Backend | None = None
 
 
+class BackendError(RuntimeError):
+    """An explicitly requested backend (cuda, vulkan) cannot start on this machine."""
+
+
 def current() -> Backend:
     if _current is None:
         raise RuntimeError("Taichi is not started: call taichi_fpm.backend.init() first")
@@ -76,7 +80,14 @@ def init(arch: str = "cpu", precision: str = "f64", cache_dir: str | None = None
     if arch == "cpu":
         got = _try_init(ti, ti.cpu, fp, cache_dir, True)
     elif arch in ("cuda", "vulkan"):
-        got = _try_init(ti, getattr(ti, arch), fp, cache_dir, False)
+        try:
+            got = _try_init(ti, getattr(ti, arch), fp, cache_dir, False)
+        except Exception as e:  # noqa: BLE001 - Taichi raises RuntimeError or its own types
+            ti.reset()
+            raise BackendError(
+                f"--arch {arch}: Taichi cannot start its {arch} backend on this machine ({e}); "
+                "--arch gpu tries CUDA, then Vulkan, then runs on the CPU; --arch cpu runs "
+                "there") from e
     else:  # gpu: CUDA, then Vulkan, else CPU
         got = None
         for cand in (ti.cuda, ti.vulkan):

@@ -396,11 +396,12 @@ def main(argv=None) -> int:
     if getattr(args, "end_time", None) is not None and not args.end_time > 0:
         _err("--end-time must be positive")
         return 2
+    from .backend import BackendError
     from .checkpoint import CheckpointError
     from .runner import RunFolderError
     try:
         return args.func(args)
-    except (SceneError, RunFolderError, CheckpointError, UsageError) as e:
+    except (SceneError, RunFolderError, CheckpointError, UsageError, BackendError) as e:
         _err(str(e))
         return 2
     except KeyboardInterrupt:

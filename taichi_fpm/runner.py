@@ -512,7 +512,7 @@ def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True
     cuda, vulkan, or None to use the Taichi instance already started.  ``echo`` prints the
     log's main lines (None: quiet).  Returns OK, FAILED or INTERRUPTED; raises RunFolderError
     or CheckpointError, before anything runs, when the folder or its checkpoint cannot be
-    used."""
+    used, and backend.BackendError when the backend asked for cannot start."""
     out = Path(out_dir) if out_dir is not None else Path("renders") / scene.name
     ck = None
     params = metadata.scene_parameters(scene)
@@ -523,6 +523,7 @@ def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True
             raise checkpoint.CheckpointError(
                 f"{out / checkpoint.NAME} was written by a different scene; changed: "
                 + "; ".join(diff[:6]) + (" ..." if len(diff) > 6 else ""))
+    start_backend(arch, scene.precision)   # a backend that cannot start leaves no folder
     prepare_folder(out, overwrite, resume)
     return _Run(scene, out, arch, video, end_time, progress, echo, ck, params).go()
 

@@ -69,6 +69,22 @@ def test_check_subprocess():
     assert r.returncode == 2 and "dimension" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_an_unavailable_backend_is_an_error_and_leaves_no_folder(tmp_path):
+    """`--arch cuda` where Taichi has no CUDA: exit 2 with a message naming the option and
+    the fallbacks, no traceback, and no run folder (it used to leave a 'crashed' one that
+    the retry then refused without --overwrite)."""
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "taichi_fpm.cli", "run", TANK, *COARSE,
+                        "--arch", "cuda", "--end-time", "0.002", "--no-video", "--quiet",
+                        "--out", str(out)], capture_output=True, text=True,
+                       env=dict(os.environ), cwd=ROOT, timeout=300)
+    if r.returncode == 0:
+        pytest.skip("this machine has CUDA")
+    assert r.returncode == 2, r.stderr
+    assert "--arch cuda: Taichi cannot start" in r.stderr and "--arch gpu" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()
+
+
 def test_scene_docs(capsys):
     assert cli.main(["scene-docs"]) == 0
     out = capsys.readouterr().out
