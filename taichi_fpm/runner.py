@@ -562,6 +562,8 @@ class _Run:
             runner = self.ck["meta"]["runner"]
             position = runner["outputs"]
             self.wall_before = runner.get("wall_s", 0.0)
+            # the solver's phase times go on through a checkpoint; so must the outputs'
+            self.output_s = runner.get("output_s", 0.0)
             self.record["resumed_from"] = {"t": sim.t, "step": sim.step_count}
             log(f"resumed from {self.out / checkpoint.NAME} at t = {sim.t:.5f} s, step "
                 f"{sim.step_count}")
@@ -582,7 +584,8 @@ class _Run:
     def _checkpoint(self):
         t0 = time.perf_counter()
         runner = {"outputs": self.outputs.position(),
-                  "wall_s": self.wall_before + time.perf_counter() - self.wall0}
+                  "wall_s": self.wall_before + time.perf_counter() - self.wall0,
+                  "output_s": self.output_s}
         checkpoint.save(self.out / checkpoint.NAME, self.sim, runner, self.params)
         self.last_ck = (self.sim.t, self.sim.step_count)
         self.output_s += time.perf_counter() - t0
@@ -673,14 +676,15 @@ class _Run:
             for problem in self.outputs.close():
                 log(f"warning: {problem}")
         wall = time.perf_counter() - self.wall0
+        total = self.wall_before + wall   # the steps and timings count every part of the run
         rec = self.record
         rec.update(status=self.status, exit_code=self.rc, message=self.message,
-                   ended=metadata.now(), wall_s=wall, wall_s_total=self.wall_before + wall)
+                   ended=metadata.now(), wall_s=wall, wall_s_total=total)
         if sim is not None:
             steps = sim.step_count
             timings = dict(sim.timings, output=self.output_s)
             rec.update({
-                "t": sim.t, "steps": steps, "steps_per_s": steps / wall if wall > 0 else None,
+                "t": sim.t, "steps": steps, "steps_per_s": steps / total if total > 0 else None,
                 "timings_s": timings,
                 "timings_ms_per_step": {k: 1e3 * v / steps for k, v in timings.items()}
                 if steps else {},
@@ -700,8 +704,9 @@ class _Run:
             log(f"warning: could not write summary.json: {e}")
         if sim is not None:
             ph = ", ".join(f"{k} {v:.2f}" for k, v in rec["timings_s"].items())
-            log(f"{self.status}: t = {sim.t:.4f} s after {sim.step_count} steps in {wall:.1f} s "
-                f"wall ({ph} s)")
+            part = f", {wall:.1f} s of it in this part" if self.wall_before else ""
+            log(f"{self.status}: t = {sim.t:.4f} s after {sim.step_count} steps in {total:.1f} s "
+                f"wall{part} ({ph} s)")
         else:
             log(f"{self.status} after {wall:.1f} s")
         log(f"outputs in {out}")

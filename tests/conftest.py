@@ -30,6 +30,6 @@ HEAVY_FIRST = ("test_failures", "test_outputs", "test_solver_3d", "test_cli",
 
 def pytest_collection_modifyitems(items):
     def rank(item):
-        name = Path(str(item.fspath)).stem
+        name = item.path.stem
         return HEAVY_FIRST.index(name) if name in HEAVY_FIRST else len(HEAVY_FIRST)
     items.sort(key=rank)     # stable: the order within a module is kept

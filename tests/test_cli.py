@@ -85,6 +85,15 @@ def test_an_unavailable_backend_is_an_error_and_leaves_no_folder(tmp_path):
     assert "Traceback" not in r.stderr and not out.exists()
 
 
+def test_a_second_backend_in_one_process_is_an_error_and_leaves_no_folder(tmp_path, capsys):
+    """conftest started Taichi on the CPU; a run asking for another backend in the same
+    process cannot have it: exit 2, and the folder is never made (before, a 'crashed' one
+    was left behind, and with --overwrite the old outputs were already gone)."""
+    out = tmp_path / "run"
+    assert cli.main(["run", TANK, *COARSE, "--arch", "gpu", "--quiet", "--out", str(out)]) == 2
+    assert "Taichi already started" in capsys.readouterr().err and not out.exists()
+
+
 def test_scene_docs(capsys):
     assert cli.main(["scene-docs"]) == 0
     out = capsys.readouterr().out

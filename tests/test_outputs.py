@@ -8,6 +8,7 @@ for bit (resume), and so must A and C (determinism).
 """
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +79,12 @@ def test_resumed_run_matches_the_uninterrupted_one_bitwise(runs):
     assert "resumed from" in log and "t = 0.02000 s, step 20" in log
     sb = json.loads((b / "summary.json").read_text())
     assert sb["resumed_from"] == {"t": pytest.approx(0.02), "step": 20} and sb["steps"] == 40
+    # the summary counts the whole run, both parts: steps, their rate and every phase time
+    # (the output time used to restart at 0 on resume, the rate to divide 40 steps by one part)
+    assert sb["wall_s_total"] > sb["wall_s"]
+    assert sb["steps_per_s"] == pytest.approx(40 / sb["wall_s_total"])
+    first = re.search(r"finished: .*output ([\d.]+) s\)", log)
+    assert sb["timings_s"]["output"] > float(first.group(1)) > 0
 
 
 def test_two_runs_write_identical_outputs(runs):
@@ -207,8 +214,9 @@ def test_progress_line_never_counts_below_zero(monkeypatch):
     """The last step overshoots the end time by up to a dt; the line then says 0 s left (the
     3D run's last line read "~-2s left")."""
     import io
+    import itertools
     from taichi_fpm import runner
-    clock = iter([0.0, 10.0, 20.0])
+    clock = itertools.chain([0.0, 10.0, 20.0], itertools.repeat(20.0))
     monkeypatch.setattr(runner.time, "perf_counter", lambda: next(clock))
     out = io.StringIO()
     p = runner.Progress(end=1.0, stream=out)
