@@ -525,12 +525,12 @@ def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True
                 + "; ".join(diff[:6]) + (" ..." if len(diff) > 6 else ""))
     start_backend(arch, scene.precision)   # a backend that cannot start leaves no folder
     prepare_folder(out, overwrite, resume)
-    return _Run(scene, out, arch, video, end_time, progress, echo, ck, params).go()
+    return _Run(scene, out, video, end_time, progress, echo, ck, params).go()
 
 
 class _Run:
-    def __init__(self, scene, out, arch, video, end_time, progress, echo, ck, params):
-        self.scene, self.out, self.arch, self.video = scene, out, arch, video
+    def __init__(self, scene, out, video, end_time, progress, echo, ck, params):
+        self.scene, self.out, self.video = scene, out, video
         self.end = float(end_time) if end_time is not None else scene.time.end
         self.ck, self.params = ck, params
         self.prog = Progress(self.end, progress)
@@ -546,7 +546,7 @@ class _Run:
     def _start(self):
         from .simulation import Simulation
         scene, log = self.scene, self.log
-        self.be = start_backend(self.arch, scene.precision)
+        self.be = backend.current()        # run() started it
         log(f"scene {scene.name} ({scene.source}), {scene.dimension}D")
         log(self.be.describe())
         self.sim = sim = Simulation(scene, log=lambda m: log(str(m)))
