@@ -8,8 +8,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from .backend import ARCHES, PRECISIONS
+from .constants import FLUID, KIND_NAMES, WALL
 from .scene import SceneError, load_scene, scene_docs
+from .solver.backend import ARCHES, PRECISIONS
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -58,7 +59,7 @@ def _stats(a):
 
 # -- check --------------------------------------------------------------------------------------
 def cmd_check(args) -> int:
-    from .geometry import KIND_NAMES, build_particles
+    from .setup import build_particles
     scene = _load(args)
     P = build_particles(scene)
     print(f"scene {scene.name} ({scene.source}): {scene.dimension}D, precision {scene.precision}")
@@ -67,15 +68,14 @@ def cmd_check(args) -> int:
           + f" ({P.n} in all)")
     if P.removed_in_obstacles:
         print(f"  ({P.removed_in_obstacles} fluid particles seeded inside obstacles removed)")
-    from .runner import start_backend
+    from .runs.runner import start_backend
     be = start_backend(args.arch, scene.precision)
     print(be.describe())
-    from .fields import FLUID, WALL
-    from .simulation import Simulation
+    from .solver import Simulation
     sim = Simulation(scene, particles=P, log=print)
     print(f"dx = {sim.dx:g} m, h0 = {sim.h0:g} m (support ratio "
           f"{scene.discretisation.support_ratio:g}), n0 = {sim.n0:.6g}")
-    sim.cells.update(sim.h0)
+    sim.stepper.find_neighbours()
     n = sim.f.n[None]
     nn = sim.f.nnbr.to_numpy()[:n]
     kind = sim.f.state.kind.to_numpy()[:n]
@@ -90,7 +90,7 @@ def cmd_check(args) -> int:
 
 # -- run ----------------------------------------------------------------------------------------
 def _run(scene, args) -> tuple[int, Path]:
-    from .runner import run
+    from .runs.runner import run
     if args.resume and args.out and Path(args.out) != Path(args.resume):
         raise UsageError("--resume names the run folder: leave out --out")
     if args.resume and args.overwrite:
@@ -127,7 +127,7 @@ def _find_scene(name: str) -> Path:
 
 
 def cmd_validate(args) -> int:
-    from .probes import read_probes
+    from .runs.probe_log import read_probes
     args.scene = str(_find_scene(args.case))
     scene = _load(args)
     if args.existing:
@@ -144,135 +144,14 @@ def cmd_validate(args) -> int:
     if pr["t"].size == 0:
         _err("no probe data to validate (the run wrote no output times)")
         return rc or 1
-    kinds = {m.type for m in scene.motions}
-    if "piston_solitary" in kinds:
-        _validate_wave(scene, pr)
-    elif kinds & {"sway", "roll", "table"}:
-        _validate_sloshing(scene, pr, out)
-    elif any(b.surface_amplitude for b in scene.fluid_blocks):
-        _validate_free_sloshing(scene, pr)
-    else:
-        _validate_dam_break(scene, pr, out)
+    from .cases.validate import validate
+    validate(scene, pr, out, warn=_err)
     return rc
-
-
-def _validate_dam_break(scene, pr, out):
-    import numpy as np
-    from .validation import front_errors, height_errors, plot_dam_break
-    L = max(b.upper[0] for b in scene.fluid_blocks) - scene.container.lower[0]
-    wall_x = scene.container.lower[0]
-    g = float(np.linalg.norm(scene.gravity))
-    Zmax = (scene.container.upper[0] - wall_x) / L
-    if scene.obstacles:      # Martin & Moyce's curve holds up to the first obstacle only
-        Zmax = min(Zmax, (min(b.lower[0] for b in scene.obstacles) - wall_x) / L)
-    fe = front_errors(pr["t"], pr["front"], L, g, Zmax=Zmax, wall_x=wall_x)
-    he = height_errors(pr["t"], pr["residual_height"], L, g)
-    print(f"\nsurge front against Martin & Moyce (1952), L = {L:g} m, T = t sqrt(2g/L), Z = x/L")
-    print(fe.format())
-    print("\nresidual column height against Martin & Moyce (1952), tau = t sqrt(g/L), H = h/2L")
-    print(he.format())
-    _print_slosh(scene, pr)
-    png = out / "validation.png"
-    try:
-        plot_dam_break(pr["t"], pr["front"], pr["residual_height"], L, g, path=png,
-                       wall_x=wall_x, title=f"{scene.name}: dx = {scene.discretisation.dx:g} m",
-                       Zmax=Zmax)
-        print(f"\nplot: {png}")
-    except ImportError as e:
-        _err(str(e))
-
-
-def _print_slosh(scene, pr):
-    """After the surge: when the water piles against each end wall (centroid extrema); the
-    3D barrier case beside the times the paper's own simulation gives."""
-    from .validation import PAPER_3D_WALL_IMPACTS, slosh_extrema
-    ext = slosh_extrema(pr["t"], pr["centroid_x"])
-    if not ext:
-        return
-    print("\nsloshing after the surge: the water's centroid furthest right / left")
-    for t, x, side in ext:
-        print(f"  t = {t:.3f} s  centroid x = {x:.4f} m  ({side} wall)")
-    if scene.dimension == 3 and scene.obstacles:
-        print("  paper (Lu et al. 2016, its own simulation, no experiment): "
-              + ", ".join(f"{side} wall at about {t:g} s" for side, t in PAPER_3D_WALL_IMPACTS))
-
-
-def _validate_wave(scene, pr):
-    import numpy as np
-    from .validation import crest_speed, crest_time, solitary_speed, su_mirie_runup
-    m = next(m for m in scene.motions if m.type == "piston_solitary")
-    d, e = m.depth, m.height_ratio
-    g = float(np.linalg.norm(scene.gravity))
-    print(f"\nsolitary wave H/d = {e:g}, d = {d:g} m, H = {e * d:.4g} m")
-    gauges = {}
-    for name in pr:
-        if name.startswith("gauge_") and np.isfinite(pr[name]).any():
-            x = float(name[6:])
-            gauges[x] = pr[name]
-            k = int(np.nanargmax(pr[name]))
-            crest = pr[name][k] - d
-            print(f"  gauge x = {x:g} m: crest {crest:.4g} m = {crest / (e * d):.3f} H at "
-                  f"t = {crest_time(pr['t'], pr[name], d):.4f} s (top-10 % fit; largest "
-                  f"sample at {pr['t'][k]:.3f} s)")
-    c_theory = solitary_speed(e, d, g)
-    c = crest_speed(pr["t"], gauges, still=d)
-    if np.isfinite(c):
-        print(f"  crest speed {c:.4g} m/s; sqrt(g (H + d)) = {c_theory:.4g} m/s "
-              f"({100 * (c / c_theory - 1):+.1f} %)")
-    if "runup" in pr and np.isfinite(pr["runup"]).any():
-        k = int(np.nanargmax(pr["runup"]))
-        R = (pr["runup"][k] - d) / d
-        sm = su_mirie_runup(e)
-        print(f"  maximum run-up R/d = {R:.4f} at t = {pr['t'][k]:.3f} s; Su & Mirie {sm:.4f} "
-              f"({100 * (R / sm - 1):+.1f} %)")
-
-
-def _validate_sloshing(scene, pr, out):
-    import json
-    import numpy as np
-    from .validation import peaks_per_period
-    m = next((m for m in scene.motions if m.type in ("sway", "roll")), None)
-    period = m.period if m is not None else float(pr["t"][-1])   # a table: the whole run
-    for name in (n for n in pr if n.startswith("p_")):
-        pt = scene.output.pressure_points[int(name[2:])]
-        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {period:g} s "
-              f"(and the 99th percentile of the probe samples in it: a peak far above it is a "
-              f"single-step impact spike)")
-        t_all, p_all = np.asarray(pr["t"]), np.asarray(pr[name])
-        for k, t, p in peaks_per_period(t_all, p_all, period):
-            sel = (t_all >= k * period) & (t_all < (k + 1) * period) & np.isfinite(p_all)
-            print(f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s   "
-                  f"99th percentile {np.percentile(p_all[sel], 99):8.1f} Pa")
-    try:
-        steps = [json.loads(s) for s in (out / "steps.jsonl").read_text().splitlines()]
-    except OSError:
-        return
-    n = len(steps)
-    if n:
-        fb = sum(s["fallback"] > 0 for s in steps) / n
-        pen = sum(s["penetration"] > 0 for s in steps) / n
-        print(f"\n{n} steps: {100 * fb:.1f} % with a fallback stencil, {100 * pen:.1f} % with a "
-              f"penetration correction; mean fallbacks per step "
-              f"{np.mean([s['fallback'] for s in steps]):.2f}")
-
-
-def _validate_free_sloshing(scene, pr):
-    from .validation import linear_sloshing_period, oscillation_period
-    import numpy as np
-    L = scene.container.upper[0] - scene.container.lower[0]
-    from .runner import fluid_height
-    h = fluid_height(scene)
-    g = float(np.linalg.norm(scene.gravity))
-    T_lin = linear_sloshing_period(L, h, g)
-    T, n = oscillation_period(pr["t"], pr["centroid_x"])
-    print(f"\nfree sloshing, L = {L:g} m, h = {h:g} m: first-mode period from the centre of "
-          f"mass {T:.4f} s over {n} half-periods; linear theory {T_lin:.4f} s "
-          f"({100 * (T / T_lin - 1):+.2f} %)")
 
 
 # -- sweep --------------------------------------------------------------------------------------
 def cmd_sweep(args) -> int:
-    from .sweep import SweepError, run_sweep
+    from .cases.sweep import SweepError, run_sweep
     swept = [s for s in args.set if ":" in s.split("=", 1)[-1] or "," in s.split("=", 1)[-1]]
     if not swept:
         _err("sweep: give one --set KEY=A:B:N (or KEY=V1,V2,...) to sweep")
@@ -287,7 +166,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_sweep_report(args) -> int:
-    from .sweep import SweepError, report_sweeps
+    from .cases.sweep import SweepError, report_sweeps
     try:
         return report_sweeps(args.dirs, Path(args.out))
     except (SweepError, ValueError, KeyError, OSError) as e:
@@ -296,7 +175,7 @@ def cmd_sweep_report(args) -> int:
 
 
 def cmd_stills(args) -> int:
-    from .montage import MontageError, montage
+    from .render.montage import MontageError, montage
     try:
         out = montage(args.run_dir, args.out, args.times, args.columns, args.shrink)
     except (MontageError, OSError) as e:
@@ -396,9 +275,9 @@ def main(argv=None) -> int:
     if getattr(args, "end_time", None) is not None and not args.end_time > 0:
         _err("--end-time must be positive")
         return 2
-    from .backend import BackendError
-    from .checkpoint import CheckpointError
-    from .runner import RunFolderError
+    from .runs.folder import RunFolderError
+    from .solver.backend import BackendError
+    from .solver.checkpoint import CheckpointError
     try:
         return args.func(args)
     except (SceneError, RunFolderError, CheckpointError, UsageError, BackendError) as e:
@@ -408,8 +287,8 @@ def main(argv=None) -> int:
         _err("interrupted")
         return 130
     except RuntimeError as e:
-        from .neighbours import NeighbourError
-        from .simulation import SimulationError
+        from .solver.neighbours import NeighbourError
+        from .solver.simulation import SimulationError
         if isinstance(e, (SimulationError, NeighbourError)):
             _err(f"simulation failed: {e}")
             return 1

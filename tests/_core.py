@@ -13,9 +13,10 @@ from types import SimpleNamespace
 import numpy as np
 import taichi as ti
 
-from taichi_fpm.fields import DUMMY, Fields, load_state, read_state
-from taichi_fpm.geometry import build_particles
-from taichi_fpm.neighbours import CellList
+from taichi_fpm.constants import DUMMY
+from taichi_fpm.setup import build_particles
+from taichi_fpm.solver.fields import Fields, load_state, read_state
+from taichi_fpm.solver.neighbours import CellList
 from taichi_fpm.scene import parse_scene
 
 # capacity (particles), neighbour-list length, grid cells.  3D: 170 because a box cloud at
@@ -25,9 +26,8 @@ CAPACITY = {2: (20000, 64, 200000), 3: (12000, 170, 200000)}
 
 @functools.lru_cache(maxsize=None)
 def core(dim: int) -> SimpleNamespace:
-    from taichi_fpm.bicgstab import BiCGSTAB
-    from taichi_fpm.mls import Stencils
-    from taichi_fpm.ppe import PressureRows
+    from taichi_fpm.solver.ppe import BiCGSTAB, PressureRows
+    from taichi_fpm.solver.stencils import Stencils
     cap, nmax, cells = CAPACITY[dim]
     f = Fields(dim, cap, nmax)
     c = SimpleNamespace(dim=dim, f=f, cl=CellList(f, cells), st=Stencils(f))
@@ -37,6 +37,22 @@ def core(dim: int) -> SimpleNamespace:
     c.g = ti.Vector.field(dim, float, cap)
     c.s = ti.field(float, cap)
     return c
+
+
+def configure(f, h0, weight="gaussian", mode="diffuse", **values):
+    """Set the stencil parameters of the fields (``Fields.prm``): support h0, weight, derivative
+    mode, the f64 pivot tolerance and a quadratic fit from as many points as basis terms; any
+    other parameter by name (``beta=0.5``, ...)."""
+    from taichi_fpm.constants import MODES, WEIGHTS
+    from taichi_fpm.solver.weights import n_basis
+    f.set_parameters(dict(dict(h0=h0, weight=WEIGHTS[weight], mode=MODES[mode], pivot=1e-6,
+                               min_quadratic=n_basis(f.dim), wall_linear=0), **values))
+
+
+def build(c) -> dict:
+    """Build the stencils; their status counts {quadratic, linear, none}."""
+    c.st.build()
+    return c.st.status_counts()
 
 
 def load(c, x, kind, normal=None, radius=None, lo=None, hi=None, active=None):

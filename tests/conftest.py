@@ -14,7 +14,7 @@ os.environ["TAICHI_FPM_CACHE"] = os.path.join(_cache, _worker or "main")
 if _worker:  # one kernel thread per worker: the workers already fill the cores
     os.environ.setdefault("TAICHI_FPM_THREADS", "1")
 
-from taichi_fpm import backend  # noqa: E402
+from taichi_fpm.solver import backend  # noqa: E402
 
 backend.init("cpu", "f64", announce=None)
 

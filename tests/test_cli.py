@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from taichi_fpm import cli
-from taichi_fpm.probes import read_probes
+from taichi_fpm.runs.probe_log import read_probes
 
 ROOT = Path(__file__).resolve().parents[1]
 TANK = str(ROOT / "scenes" / "hydrostatic_tank.yaml")
@@ -145,7 +145,7 @@ def test_stills_tiles_the_chosen_stills_in_their_order(tank_run, tmp_path, capsy
     """`taichi-fpm stills`: each tile is its still shrunk by block means, in the order of
     --times; a time the run has no still for, or a shrink larger than a still, is refused
     with a message."""
-    from taichi_fpm.montage import shrink
+    from taichi_fpm.render.montage import shrink
     from taichi_fpm.render import load_png
     _, out = tank_run
     sheet_path = tmp_path / "sheet.png"
@@ -167,7 +167,7 @@ def test_stills_tiles_the_chosen_stills_in_their_order(tank_run, tmp_path, capsy
 
 
 def test_shrink_is_a_block_mean():
-    from taichi_fpm.montage import shrink
+    from taichi_fpm.render.montage import shrink
     a = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
     b = shrink(a, 2)
     assert b.shape == (2, 3, 3)
@@ -183,7 +183,7 @@ def test_run_no_video(tmp_path):
 
 
 def test_run_simulation_error_writes_state(tmp_path, monkeypatch, capsys):
-    from taichi_fpm.simulation import Simulation, SimulationError
+    from taichi_fpm.solver.simulation import Simulation, SimulationError
     real = Simulation.step
 
     def step(self, dt=None):
@@ -206,7 +206,7 @@ def test_run_simulation_error_writes_state(tmp_path, monkeypatch, capsys):
 
 
 def test_run_interrupt_finishes_cleanly(tmp_path, monkeypatch):
-    from taichi_fpm.simulation import Simulation
+    from taichi_fpm.solver.simulation import Simulation
 
     def step(self, dt=None):   # Ctrl-C during the first step (no step kernels to compile)
         raise KeyboardInterrupt

@@ -1,4 +1,4 @@
-"""The pair collision guard (Projection.collide) next to walls, where its answer is exact.
+"""The pair collision guard (PointCloud.collide) next to walls, where its answer is exact.
 
 A particle pinned in the corner of a unit box (dx/2 from both walls, at rest) and a partner
 on the floor 0.4 dx from it, coming at 2 m/s.  Each pass gives each particle half the pair's
@@ -8,9 +8,9 @@ corner particle back and drops its velocity into the wall.  So each pass leaves 
 import numpy as np
 import pytest
 
-from _core import core, load
-from taichi_fpm.fields import FLUID
-from taichi_fpm.projection import D_COLLISIONS, Projection
+from _core import configure, core, load
+from taichi_fpm.constants import D_COLLISIONS, FLUID
+from taichi_fpm.solver.cloud import PointCloud
 
 DX = 0.01
 
@@ -22,7 +22,8 @@ def proj():
     f.box_lo[0], f.box_hi[0] = [0.0, 0.0], [1.0, 1.0]
     f.n_obstacles[None], f.open_top[None] = 0, 0
     f.body_rot[0], f.body_u[0], f.body_a[0] = 0, [0.0, 0.0], [0.0, 0.0]
-    return c, Projection(f)
+    configure(f, 3 * DX, collision=0.5 * DX, restitution=0.2, guard=0.5 * DX)
+    return c, PointCloud(f)
 
 
 @pytest.mark.parametrize("passes", [1, 2, 3])
@@ -35,7 +36,7 @@ def test_a_partner_of_a_pinned_corner_particle_is_pushed_each_pass(proj, passes)
     v[np.flatnonzero(s["x"][:, 0] < corner[0])[0]] = [2.0, 0.0]
     c.f.state.v.from_numpy(v)
     for k in range(passes):
-        pr.collide(0.5 * DX, 0.2, 0.5 * DX, int(k == 0))
+        pr.collide(int(k == 0))
     xs, vs = c.f.state.x.to_numpy()[:2], c.f.state.v.to_numpy()[:2]
     a = int(np.argmax(xs[:, 0]))                      # the corner particle
     b = 1 - a

@@ -8,10 +8,10 @@ on 2026-12-14: front RMS 0.156, height RMS 0.029, max speed 2.40 m/s.
 import numpy as np
 import pytest
 
-from taichi_fpm.probes import front_position, residual_height
+from taichi_fpm.runs.probes import front_position, residual_height
 from taichi_fpm.scene import load_scene
-from taichi_fpm.simulation import Simulation
-from taichi_fpm.validation import front_errors, height_errors
+from taichi_fpm.solver.simulation import Simulation
+from taichi_fpm.cases.metrics import front_errors, height_errors
 
 L, G = 0.146, 9.81
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from taichi_fpm import cli
-from taichi_fpm.bicgstab import SolveResult
-from taichi_fpm.fields import ESCAPED, FLUID
+from taichi_fpm.solver.ppe import SolveResult
+from taichi_fpm.constants import ESCAPED, FLUID
 from taichi_fpm.scene import load_scene
-from taichi_fpm.simulation import Simulation, SimulationError
+from taichi_fpm.solver.simulation import Simulation, SimulationError
 
 TANK = "scenes/hydrostatic_tank.yaml"
 COARSE = ["discretisation.dx=0.02"]
@@ -37,13 +37,13 @@ def test_nan_stops_at_once_with_the_neighbourhood_and_keeps_the_last_good_state(
         sim.step()
     good = sim.state()
     k, pid = fluid_index(sim, top=False)
-    real = sim.proj.intermediate_velocity
+    real = sim.stepper.intermediate_velocity
 
     def poisoned(*a):       # one intermediate velocity goes NaN, as a broken stencil would
         real(*a)
         sim.f.u_tilde[int(sim.f.index_of[pid])] = [np.nan, np.nan]
 
-    sim.proj.intermediate_velocity = poisoned
+    sim.stepper.intermediate_velocity = poisoned
     with pytest.raises(SimulationError) as e:
         sim.step()
     msg = str(e.value)
@@ -64,14 +64,14 @@ def test_unconverged_solve_is_redone_with_half_the_dt_bitwise():
     a, logs = tank()
     b, _ = tank()
     dt = a.dt
-    real, calls = a.solver.solve, []
+    real, calls = a.stepper.solve_pressure, []
 
     def flaky(*args):       # the first solve "fails"; the redone step must start from scratch
         res = real(*args)
         calls.append(res)
         return SolveResult(False, res.iterations, 1.0, 0) if len(calls) == 1 else res
 
-    a.solver.solve = flaky
+    a.stepper.solve_pressure = flaky
     info = a.step()
     assert info.retries == 1 and a.retries == 1 and info.dt == dt / 2
     assert any("redoing the step with dt" in m for m in logs)

@@ -23,8 +23,11 @@ import pytest
 import yaml
 
 from taichi_fpm import scene as scene_mod
-from taichi_fpm.scene import (MAX_PARTICLES, Scene, SceneError, bytes_per_particle,
-                              estimate_memory, estimate_particles, load_scene, parse_scene)
+from taichi_fpm.scene import budget, loading
+from taichi_fpm.scene.parse import _show
+from taichi_fpm.constants import MAX_PARTICLES
+from taichi_fpm.scene import (Scene, SceneError, bytes_per_particle, estimate_memory,
+                              estimate_particles, load_scene, parse_scene)
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE_FILE = ROOT / "scenes" / "dam_break_2d.yaml"
@@ -233,7 +236,7 @@ def test_fuzz_every_leaf_with_every_hostile_value():
             d = copy.deepcopy(BASE)
             put(d, p, v)
             check_outcome(lambda: parse_scene(d, "leaf"), "leaf",
-                          f"{dotted(p)} = {scene_mod._show(v)}")
+                          f"{dotted(p)} = {_show(v)}")
             n += 1
     assert n > 1000
 
@@ -536,10 +539,10 @@ def test_other_encodings(tmp_path, encoding):
 
 def test_file_just_over_the_limit_refused(tmp_path):
     f = tmp_path / "scene.yaml"
-    f.write_text(BASE_TEXT + "#" * (scene_mod.MAX_SCENE_BYTES - len(BASE_TEXT) + 1))
+    f.write_text(BASE_TEXT + "#" * (loading.MAX_SCENE_BYTES - len(BASE_TEXT) + 1))
     e = check_outcome(lambda: load_scene(f), str(f), "limit")
     assert isinstance(e, SceneError) and "larger than 65,536 bytes" in str(e)
-    f.write_text(BASE_TEXT + "#" * (scene_mod.MAX_SCENE_BYTES - len(BASE_TEXT)))
+    f.write_text(BASE_TEXT + "#" * (loading.MAX_SCENE_BYTES - len(BASE_TEXT)))
     assert isinstance(check_outcome(lambda: load_scene(f), str(f), "limit"), Scene)
 
 
@@ -553,11 +556,11 @@ def test_huge_file_refused_without_parsing(tmp_path):
 
 
 def test_largest_allowed_file_is_handled_quickly(tmp_path):
-    n = (scene_mod.MAX_SCENE_BYTES - len(BASE_TEXT) - 100) // 5
+    n = (loading.MAX_SCENE_BYTES - len(BASE_TEXT) - 100) // 5
     f = tmp_path / "scene.yaml"
     f.write_text(BASE_TEXT.replace("stills: [0.1, 0.2, 0.4, 0.6, 0.8]",
                                    "stills: [" + ", ".join(["0.1"] * n) + "]"))
-    assert f.stat().st_size <= scene_mod.MAX_SCENE_BYTES
+    assert f.stat().st_size <= loading.MAX_SCENE_BYTES
     t = time.perf_counter()
     s = check_outcome(lambda: load_scene(f), str(f), "large")
     assert isinstance(s, Scene) and len(s.output.stills) == n
@@ -592,8 +595,8 @@ def test_bytes_per_particle_matches_the_fields():
     from taichi.lang.matrix import MatrixField
     from taichi.lang.struct import StructField
 
-    from taichi_fpm import fields as fields_mod
-    from taichi_fpm.neighbours import CellList
+    from taichi_fpm.solver import fields as fields_mod
+    from taichi_fpm.solver.neighbours import CellList
 
     size = {ti.f64: 8, ti.f32: 4, ti.i32: 4, ti.i64: 8, ti.u8: 1, ti.i8: 1}
 
@@ -624,11 +627,11 @@ def test_bytes_per_particle_matches_the_fields():
 def test_memory_estimate_of_the_base_scene():
     s = load_scene(BASE_FILE)
     n, k = estimate_particles(s), scene_mod.default_capacity(2, 3.0)
-    assert k == 54 and bytes_per_particle(2, k, "f64") == 2796
-    assert bytes_per_particle(3, 189, "f64") == 9984
-    assert n * 2796 < estimate_memory(s) < n * 2796 * 1.1
+    assert k == 54 and bytes_per_particle(2, k, "f64") == 2812
+    assert bytes_per_particle(3, 189, "f64") == 10008
+    assert n * 2812 < estimate_memory(s) < n * 2812 * 1.1
     s.precision = "f32"
-    assert estimate_memory(s) < 0.6 * n * 2796
+    assert estimate_memory(s) < 0.6 * n * 2812
     s.discretisation.max_neighbours = 200  # an explicit capacity replaces the estimate
     assert estimate_memory(s) > n * bytes_per_particle(2, 200, "f32")
 
@@ -636,7 +639,7 @@ def test_memory_estimate_of_the_base_scene():
 def test_scene_that_fits_in_memory_passes(monkeypatch):
     s = load_scene(BASE_FILE)
     need = estimate_memory(s)
-    monkeypatch.setattr(scene_mod, "available_memory", lambda: int(need / 0.8) + 1)
+    monkeypatch.setattr(budget, "available_memory", lambda: int(need / 0.8) + 1)
     assert load_scene(BASE_FILE) == s
 
 
@@ -644,7 +647,7 @@ def test_scene_that_does_not_fit_is_refused_with_the_estimate(monkeypatch, tmp_p
     s = load_scene(BASE_FILE)
     need, n = estimate_memory(s), estimate_particles(s)
     avail = int(need / 0.8) - 1
-    monkeypatch.setattr(scene_mod, "available_memory", lambda: avail)
+    monkeypatch.setattr(budget, "available_memory", lambda: avail)
     with pytest.raises(SceneError) as ei:
         load_scene(BASE_FILE)
     msg = str(ei.value)
@@ -652,15 +655,15 @@ def test_scene_that_does_not_fit_is_refused_with_the_estimate(monkeypatch, tmp_p
     assert msg.startswith(f"{BASE_FILE}: discretisation.dx: asks for about {n:,} particles "
                           f"needing about {need / 2**20:,.1f} MiB"), msg
     assert f"this machine has {avail / 2**20:,.1f} MiB available" in msg, msg
-    assert "2,796 bytes each" in msg
+    assert "2,812 bytes each" in msg
 
 
 def test_large_3d_scene_refused_before_allocation(monkeypatch, tmp_path):
     """~20 M particles in 3D is under MAX_PARTICLES but needs ~185 GiB: refused, not built."""
-    import taichi_fpm.fields as fields_mod
+    import taichi_fpm.solver.fields as fields_mod
     monkeypatch.setattr(fields_mod.Fields, "__init__",
                         lambda *a, **k: pytest.fail("fields allocated"))
-    monkeypatch.setattr(scene_mod, "available_memory", lambda: 64 * 2**30)
+    monkeypatch.setattr(budget, "available_memory", lambda: 64 * 2**30)
     d = {"name": "big3d", "dimension": 3,
          "container": {"lower": [0, 0, 0], "upper": [1.0, 0.5, 1.0]},
          "fluid_blocks": [{"lower": [0, 0, 0], "upper": [0.5, 0.5, 0.5]}],
@@ -680,11 +683,11 @@ def test_large_3d_scene_refused_before_allocation(monkeypatch, tmp_path):
 
 
 def test_unknown_memory_skips_the_check(monkeypatch):
-    monkeypatch.setattr(scene_mod, "available_memory", lambda: None)
+    monkeypatch.setattr(budget, "available_memory", lambda: None)
     d = copy.deepcopy(BASE)
     d["discretisation"]["max_neighbours"] = 2**31 - 1  # would need petabytes
     assert isinstance(parse_scene(d, "x"), Scene)
-    monkeypatch.setattr(scene_mod, "available_memory", lambda: 2**40)
+    monkeypatch.setattr(budget, "available_memory", lambda: 2**40)
     e = check_outcome(lambda: parse_scene(d, "x"), "x", "max_neighbours")
     assert isinstance(e, SceneError) and "PiB" not in str(e) and "GiB" in str(e)
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taichi_fpm.geometry import (DUMMY, FLUID, WALL, Geometry, build_particles,
-                                 dummy_layer_count)
+from taichi_fpm.constants import DUMMY, FLUID, WALL
+from taichi_fpm.setup.geometry import Geometry, build_particles, dummy_layer_count
 from taichi_fpm.scene import load_scene, parse_scene
 
 ROOT = Path(__file__).resolve().parents[1]

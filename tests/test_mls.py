@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from _core import box_cloud, core, load, set_values
-from taichi_fpm.fields import (DUMMY, FLUID, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC,
-                               WALL)
+from _core import box_cloud, build, configure, core, load, set_values
+from taichi_fpm.constants import (DUMMY, FLUID, STENCIL_LINEAR, STENCIL_NONE,
+                                  STENCIL_QUADRATIC, WALL)
 
 WEIGHTS = ("gaussian", "spline4", "bump")
 MODES = ("diffuse", "full")
@@ -122,8 +122,8 @@ def test_quadratics_box_cloud(dim, jitter):
         set_values(c.f.state.normal, s["normal"], c.f.capacity)
         groups = box_groups(s, h0, dim)
         for mode in MODES:
-            c.f.set_parameters(h0, weight, mode)
-            counts = c.st.build()
+            configure(c.f, h0, weight, mode)
+            counts = build(c)
             status = c.f.stencil.to_numpy()[:len(x)]
             live = s["kind"] != DUMMY
             assert (status[~live] == STENCIL_NONE).all()
@@ -154,8 +154,8 @@ def test_quadratics_free_jittered_cloud(dim):
             set_values(c.f.state.normal, s["normal"], c.f.capacity)
             edge = (np.minimum(s["x"], (m - 1) * dx - s["x"]) < 0.5 * dx).any(1)
             for mode in MODES:
-                c.f.set_parameters(h0, weight, mode)
-                counts = c.st.build()
+                configure(c.f, h0, weight, mode)
+                counts = build(c)
                 # the vast majority carries a quadratic fit (measured: all of them at these
                 # ratios; 'bump' at 2.3 in 3D lost 3-5 of 343 corner particles to linear)
                 assert counts["quadratic"] >= 0.97 * len(x), counts
@@ -174,8 +174,8 @@ def test_too_few_neighbours_is_none():
     lone = np.array([[8.0, 2.0]])                                  # no neighbour at all
     x = np.concatenate([lattice, pair, lone])
     s = load(c, x, np.zeros(len(x)), radius=h0)
-    f.set_parameters(h0, "gaussian", "diffuse")
-    counts = c.st.build()
+    configure(f, h0, "gaussian", "diffuse")
+    counts = build(c)
     status = f.stencil.to_numpy()[:len(x)]
     far = s["x"][:, 0] > 4.0
     assert (status[far] == STENCIL_NONE).all()
@@ -195,8 +195,8 @@ def test_inactive_neighbours_do_not_count():
     centre = np.array([0.2, 0.2])
     load(c, x, np.zeros(len(x)), radius=0.3,
              active=lambda s: np.linalg.norm(s["x"] - centre, axis=1) < 0.05 + 0 * s["kind"])
-    c.f.set_parameters(0.3, "spline4", "full")
-    counts = c.st.build()
+    configure(c.f, 0.3, "spline4", "full")
+    counts = build(c)
     assert counts == {"quadratic": 0, "linear": 0, "none": 1}
 
 
@@ -222,8 +222,8 @@ def test_collinear_neighbourhoods(mode):
     kind = np.full(len(x), WALL)
     kind[len(line)] = FLUID
     s = load(c, x, kind, radius=h0)
-    f.set_parameters(h0, "spline4", mode)
-    counts = c.st.build()
+    configure(f, h0, "spline4", mode)
+    counts = build(c)
     status = f.stencil.to_numpy()[:len(x)]
     y = s["x"][:, 1]
     # line points that see the fluid point (|x - 0.5| < 0.229) and the fluid point: linear
@@ -273,7 +273,7 @@ def convergence(dim, weight, mode):
     for dx in CONV_DX[dim]:
         sc, x, kind, normal = box_cloud(dim, dx, ratio, jitter=0.2, seed=7, dummies=False)
         s = load(c, x, kind, normal, radius=ratio * dx)
-        c.f.set_parameters(ratio * dx, weight, mode)
+        configure(c.f, ratio * dx, weight, mode)
         c.st.build()
         ok = c.f.stencil.to_numpy()[:len(x)] == STENCIL_QUADRATIC
         g, l, _ = apply_all(c, u(s["x"]))

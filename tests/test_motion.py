@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from taichi_fpm.motion import (PistonSolitary, Roll, Rotation, Sway, Table, Translation,
+from taichi_fpm.motions import (PistonSolitary, Roll, Rotation, Sway, Table, Translation,
                                make_motion)
 
 D = 0.15                                   # the paper's depth, m

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from taichi_fpm.fields import FLUID, WALL
+from taichi_fpm.constants import FLUID, WALL
 from taichi_fpm.scene import SceneError, load_scene
-from taichi_fpm.simulation import Simulation
-from taichi_fpm.validation import su_mirie_runup
+from taichi_fpm.solver.simulation import Simulation
+from taichi_fpm.cases.data import su_mirie_runup
 
 
 def test_rolled_tank_keeps_its_water_level_and_hydrostatic():
@@ -64,7 +64,7 @@ def test_rolled_tank_keeps_its_water_level_and_hydrostatic():
     assert np.sqrt(np.mean(err ** 2)) < 0.01 * rho * g * h
     # the tank-fixed pressure points: their difference is rho g times their height
     # difference in the world frame (307.6 Pa here), to the same 20 Pa
-    from taichi_fpm.runner import probe_values
+    from taichi_fpm.runs.probes import probe_values
     pv = probe_values(sc, st, frame)
     pts = frame.to_world(np.array(sc.output.pressure_points))
     expected = rho * g * (pts[1, 1] - pts[0, 1])
@@ -105,7 +105,7 @@ def test_swayed_tank_carries_its_water():
 
 def test_solitary_wave_runs_up_the_wall(tmp_path):
     from taichi_fpm import cli
-    from taichi_fpm.probes import read_probes
+    from taichi_fpm.runs.probe_log import read_probes
     e = 0.3
     rc = cli.main(["run", "scenes/solitary_wave.yaml", "--set", "discretisation.dx=0.015",
                    "--set", "container.upper=[1.0, 0.45]",

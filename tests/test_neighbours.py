@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from _core import core, load
-from taichi_fpm.fields import DUMMY, ESCAPED, WALL, load_state, read_state
-from taichi_fpm.neighbours import NeighbourError
+from taichi_fpm.constants import DUMMY, ESCAPED, WALL
+from taichi_fpm.solver.fields import load_state, read_state
+from taichi_fpm.solver.neighbours import NeighbourError
 
 
 def cloud(dim, n, h, seed):

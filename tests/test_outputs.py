@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taichi_fpm import checkpoint, cli
-from taichi_fpm.probes import read_probes
+from taichi_fpm import cli
+from taichi_fpm.solver import checkpoint
+from taichi_fpm.runs.probe_log import read_probes
 
 meshio = pytest.importorskip("meshio")
 
@@ -111,10 +112,10 @@ def test_vtk_frames_open_and_match_the_npz_frames(runs):
 
 
 def test_a_written_frame_is_the_solver_state(tmp_path):
-    from taichi_fpm.runner import field_arrays, vtk_point_data
+    from taichi_fpm.runs.outputs import field_arrays, vtk_point_data
     from taichi_fpm.scene import load_scene
-    from taichi_fpm.simulation import Simulation
-    from taichi_fpm.vtk import write_vtu
+    from taichi_fpm.solver.simulation import Simulation
+    from taichi_fpm.runs.vtk import write_vtu
     sim = Simulation(load_scene(DAM, ["discretisation.dx=0.0146"]), log=lambda m: None)
     for _ in range(5):
         sim.step()
@@ -169,7 +170,7 @@ def test_resume_refuses_another_scene_or_no_checkpoint(runs, tmp_path, capsys):
 def test_a_checkpoint_older_than_a_key_reads_it_as_its_default():
     """A checkpoint written before a key existed lacks it: resuming with the key at its
     default (the old behaviour) is the same scene; with another value it is not."""
-    from taichi_fpm import metadata
+    from taichi_fpm.runs import metadata
     from taichi_fpm.scene import load_scene
     now = metadata.scene_parameters(load_scene(DAM))
     old = json.loads(json.dumps(now))
@@ -215,7 +216,7 @@ def test_progress_line_never_counts_below_zero(monkeypatch):
     3D run's last line read "~-2s left")."""
     import io
     import itertools
-    from taichi_fpm import runner
+    from taichi_fpm.runs import runner
     clock = itertools.chain([0.0, 10.0, 20.0], itertools.repeat(20.0))
     monkeypatch.setattr(runner.time, "perf_counter", lambda: next(clock))
     out = io.StringIO()

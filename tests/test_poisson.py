@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from _core import box_cloud, core, load, set_values
-from taichi_fpm.fields import (DUMMY, FLUID, ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN,
-                               ROW_NONE, WALL)
+from _core import box_cloud, build, configure, core, load, set_values
+from taichi_fpm.constants import (DUMMY, FLUID, ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN,
+                                  ROW_NONE, WALL)
 
 
 def pex(x):
@@ -35,8 +35,8 @@ def solve(weight, mode, dx, max_iterations=5000, tol=1e-10):
     sc, x, kind, normal = box_cloud(2, dx, 3.0, jitter=0.15, seed=0, open_top=True)
     h0 = sc.h0
     s = load(c, x, kind, normal, radius=h0)
-    f.set_parameters(h0, weight, mode)
-    counts = c.st.build()
+    configure(f, h0, weight, mode)
+    counts = build(c)
     xs, k = s["x"], s["kind"]
     n = len(xs)
     row = np.full(n, ROW_NONE, np.int32)

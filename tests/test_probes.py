@@ -6,8 +6,9 @@ import time
 import numpy as np
 import pytest
 
-from taichi_fpm.probes import (ProbeWriter, connected_fluid, front_position, neighbour_counts,
-                               read_probes, residual_height, runup, wave_gauge)
+from taichi_fpm.runs.probe_log import ProbeWriter, read_probes
+from taichi_fpm.runs.probes import (connected_fluid, front_position, neighbour_counts,
+                                   residual_height, runup, wave_gauge)
 
 DX = 0.0027
 

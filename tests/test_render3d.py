@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from taichi_fpm.render import colormap
-from taichi_fpm.render3d import Camera, Frame3D, VideoWriter, load_png, save_png
+from taichi_fpm.render import Camera, Frame3D, VideoWriter, load_png, save_png
 
 W, H = 320, 240
 BG = np.array([255, 255, 255], dtype=np.uint8)
@@ -275,7 +275,7 @@ def test_png_and_mp4_output(tmp_path):
 
 
 def test_many_particles_fast_enough_and_no_taichi_import():
-    code = ("import sys, time, numpy as np; from taichi_fpm.render3d import Camera, Frame3D;"
+    code = ("import sys, time, numpy as np; from taichi_fpm.render import Camera, Frame3D;"
             "f = Frame3D(Camera((-1, -1, 1), (0.5, 0.5, 0.5), 40), resolution=(640, 360), particle_radius=0.01);"
             "x = np.random.default_rng(0).random((20000, 3)); f.draw(x, x[:, 2], 0.0);"
             "t = time.perf_counter(); f.draw(x, x[:, 2], 0.0); dt = time.perf_counter() - t;"

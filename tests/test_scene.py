@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from taichi_fpm import scene as scene_mod
-from taichi_fpm.scene import (MAX_PARTICLES, SceneError, estimate_particles, load_scene,
-                              parse_scene, scene_docs)
+from taichi_fpm.scene.parse import MIN_SUPPORT_RATIO
+from taichi_fpm.constants import MAX_PARTICLES
+from taichi_fpm.scene import SceneError, estimate_particles, load_scene, parse_scene, scene_docs
 
 ROOT = Path(__file__).resolve().parents[1]
 MARKER = "<!-- generated: scene keys -->"
@@ -292,7 +292,7 @@ def test_support_ratio_too_small_for_quadratic_fit(tmp_path, dim, ratio):
     d = copy.deepcopy(BASE if dim == 2 else BASE_3D)
     d["discretisation"]["support_ratio"] = ratio
     refuse(tmp_path, d, "discretisation.support_ratio", "too small", "quadratic",
-           f"need at least {scene_mod.MIN_SUPPORT_RATIO[dim]}")
+           f"need at least {MIN_SUPPORT_RATIO[dim]}")
 
 
 @pytest.mark.parametrize("dotted,lower,upper,axis", [

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from taichi_fpm.scene import load_scene
-from taichi_fpm.simulation import Simulation, SimulationError
+from taichi_fpm.solver.simulation import Simulation, SimulationError
 
 RHO, G = 1000.0, 9.81
 

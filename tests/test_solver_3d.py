@@ -8,9 +8,9 @@ force limit of Eq. 31 allows 12 ms): 1 s in 200 steps keeps the test short.
 import numpy as np
 import pytest
 
-from taichi_fpm.fields import FLUID
+from taichi_fpm.constants import FLUID
 from taichi_fpm.scene import load_scene
-from taichi_fpm.simulation import Simulation
+from taichi_fpm.solver.simulation import Simulation
 
 RHO, G = 1000.0, 9.81
 

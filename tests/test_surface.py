@@ -2,9 +2,12 @@
 import numpy as np
 import pytest
 
-from _core import core, load
-from taichi_fpm.fields import FLUID
-from taichi_fpm.surface import SurfaceDetector, lattice_kernel_sum
+import math
+
+from _core import configure, core, load
+from taichi_fpm.constants import FLUID
+from taichi_fpm.solver.surface import SurfaceDetector
+from taichi_fpm.solver.weights import lattice_kernel_sum
 
 DX, RATIO = 0.01, 3.0
 
@@ -18,11 +21,12 @@ def _flags(detector, x, cone_spray):
     """Surface flags of an all-fluid cloud.  The kernel-sum and asymmetry tests are switched
     off (sparse 0, beta 0.5), so the cone alone decides."""
     c = core(2)
-    c.f.set_parameters(RATIO * DX, "gaussian", "diffuse")
     s = load(c, x, np.full(len(x), FLUID), radius=RATIO * DX)
     n0 = lattice_kernel_sum(2, RATIO, "gaussian")
-    detector.configure(n0, 0.5, 0.0, 0.07, 6, cone_angle=45.0, cone_spray=cone_spray)
-    detector.detect()
+    configure(c.f, RATIO * DX, "gaussian", "diffuse", n0=n0, beta=0.5, sparse=0.0,
+              asymmetry=0.07, min_wet=6, strong=1e30, cone=math.cos(math.radians(45.0)),
+              cone_all=0, cone_fluid=0, cone_spray=cone_spray)
+    detector.detect(cones=True)
     surf = c.f.surface.to_numpy()[:len(x)]
     return {tuple(np.round(p / DX).astype(int)): int(f) for p, f in zip(s["x"], surf)}
 

@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from taichi_fpm.probes import ProbeWriter
+from taichi_fpm.runs.probe_log import ProbeWriter
 from taichi_fpm.scene import load_scene
-from taichi_fpm.sweep import SweepError, parse_range, summarise
+from taichi_fpm.cases.sweep import SweepError, parse_range, summarise
 
 
 def test_parse_range():
@@ -49,7 +49,7 @@ def _fake_run(folder, R_over_d, t_crest, status="finished"):
 
 
 def test_sweep_report_joins_folders_later_ones_winning(tmp_path, capsys):
-    from taichi_fpm.sweep import report_sweeps
+    from taichi_fpm.cases.sweep import report_sweeps
     key = "motions[0].height_ratio"
     for name, values, R in (("a", [0.1, 0.3], [0.2, 9.9]), ("b", [0.3], [0.6])):
         (tmp_path / name).mkdir()
@@ -72,7 +72,7 @@ def test_sweep_report_joins_folders_later_ones_winning(tmp_path, capsys):
 
 def test_sweep_refuses_a_folder_with_runs_unless_overwrite(tmp_path):
     """A new sweep.json over old runs would label them with the new values."""
-    from taichi_fpm.sweep import run_sweep
+    from taichi_fpm.cases.sweep import run_sweep
     (tmp_path / "run_00").mkdir()
     (tmp_path / "run_00" / "summary.json").write_text("{}")
     with pytest.raises(SweepError, match="--overwrite"):

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from taichi_fpm import validation as v
+from taichi_fpm.cases import data, metrics, plots
 
 L, G = 0.146, 9.81
 SQ2 = math.sqrt(2 * G / L)   # T = t * SQ2
@@ -13,7 +13,7 @@ SQ1 = math.sqrt(G / L)       # tau = t * SQ1
 
 # -- data -----------------------------------------------------------------------------------------
 def test_martin_moyce_front_data():
-    T, Z = v.load_martin_moyce_front()
+    T, Z = data.load_martin_moyce_front()
     assert T.shape == Z.shape == (15,)
     assert (T[0], Z[0]) == (0.41, 1.11)
     assert (T[-1], Z[-1]) == (3.33, 4.11)
@@ -22,7 +22,7 @@ def test_martin_moyce_front_data():
 
 
 def test_martin_moyce_height_data():
-    tau, H = v.load_martin_moyce_height()
+    tau, H = data.load_martin_moyce_height()
     assert tau.shape == H.shape == (17,)
     assert (tau[0], H[0]) == (0.56, 0.94)
     assert (tau[-1], H[-1]) == (7.40, 0.06)
@@ -31,36 +31,36 @@ def test_martin_moyce_height_data():
 
 
 def test_chan_street_data():
-    kind, e, R = v.load_chan_street()
+    kind, e, R = data.load_chan_street()
     assert kind.shape == e.shape == R.shape == (26,)
     assert (kind[0], e[0], R[0]) == ("exp", 0.10, 0.18)
     assert (kind[-1], e[-1], R[-1]) == ("summac", 0.60, 1.59)
-    k, e_exp, R_exp = v.load_chan_street("exp")
+    k, e_exp, R_exp = data.load_chan_street("exp")
     assert e_exp.size == 21 and set(k) == {"exp"}
     assert (e_exp[-1], R_exp[-1]) == (0.65, 1.76)
-    assert v.load_chan_street("summac")[1].size == 5
+    assert data.load_chan_street("summac")[1].size == 5
     with pytest.raises(ValueError):
-        v.load_chan_street("nope")
+        data.load_chan_street("nope")
 
 
 def test_source_notes():
-    assert "Martin" in v.source_notes("martin_moyce_front")
-    assert "sqrt(g / a)" in v.source_notes("martin_moyce_height")
-    assert "Chan" in v.source_notes("chan_street_1970_runup.csv")
+    assert "Martin" in data.source_notes("martin_moyce_front")
+    assert "sqrt(g / a)" in data.source_notes("martin_moyce_height")
+    assert "Chan" in data.source_notes("chan_street_1970_runup.csv")
 
 
 def test_su_mirie():
-    assert v.su_mirie_runup(0.0) == 0.0
-    assert v.su_mirie_runup(0.25) == pytest.approx(0.5 + 0.03125 + 0.01171875)
-    assert v.su_mirie_runup(0.1) == pytest.approx(0.20575)
-    assert v.su_mirie_runup(1.0) == pytest.approx(3.25)
-    np.testing.assert_allclose(v.su_mirie_runup([0.1, 0.5]), [0.20575, 1.21875])
+    assert data.su_mirie_runup(0.0) == 0.0
+    assert data.su_mirie_runup(0.25) == pytest.approx(0.5 + 0.03125 + 0.01171875)
+    assert data.su_mirie_runup(0.1) == pytest.approx(0.20575)
+    assert data.su_mirie_runup(1.0) == pytest.approx(3.25)
+    np.testing.assert_allclose(data.su_mirie_runup([0.1, 0.5]), [0.20575, 1.21875])
 
 
 # -- front ----------------------------------------------------------------------------------------
 def _front_curve(delay=0.0, stop_Z=None, n=6000):
     """Front x(t) (m) following the Martin & Moyce curve, delayed by `delay` in T."""
-    Te, Ze = v.load_martin_moyce_front()
+    Te, Ze = data.load_martin_moyce_front()
     Tk = np.concatenate([[0.0], Te, [Te[-1] + 1.0]])
     Zk = np.concatenate([[1.0], Ze, [Ze[-1] + 0.5]])
     t = np.linspace(0.0, 4.0 / SQ2, n)
@@ -72,7 +72,7 @@ def _front_curve(delay=0.0, stop_Z=None, n=6000):
 
 def test_front_errors_exact():
     t, x = _front_curve()
-    fe = v.front_errors(t, x, L, G)
+    fe = metrics.front_errors(t, x, L, G)
     assert fe.table.shape == (15, 4)
     assert fe.reached.all() and fe.complete
     np.testing.assert_allclose(fe.dT, 0.0, atol=1e-3)
@@ -82,7 +82,7 @@ def test_front_errors_exact():
 
 def test_front_errors_delay():
     t, x = _front_curve(delay=0.1)
-    fe = v.front_errors(t, x, L, G)
+    fe = metrics.front_errors(t, x, L, G)
     np.testing.assert_allclose(fe.dT, 0.1, atol=1e-3)
     assert fe.rms == pytest.approx(0.1, abs=1e-3)
     assert "RMS" in fe.format()
@@ -91,13 +91,13 @@ def test_front_errors_delay():
 def test_front_errors_interpolates_between_samples():
     # Z rises linearly from 1 to 5 over T in [0, 4]; sampled coarsely (every 0.5 in T)
     T = np.arange(0.0, 4.01, 0.5)
-    fe = v.front_errors(T / SQ2, (1.0 + T) * L, L, G)
+    fe = metrics.front_errors(T / SQ2, (1.0 + T) * L, L, G)
     np.testing.assert_allclose(fe.T_sim, fe.Z - 1.0, atol=1e-12)
 
 
 def test_front_never_reaches():
     t, x = _front_curve(stop_Z=3.5)
-    fe = v.front_errors(t, x, L, G)
+    fe = metrics.front_errors(t, x, L, G)
     np.testing.assert_array_equal(fe.missing, [3.67, 3.89])
     assert not fe.complete
     assert np.isnan(fe.T_sim[-3:]).all() and np.isnan(fe.dT[-3:]).all()
@@ -111,26 +111,26 @@ def test_front_nan_samples_do_not_reach():
     t, x = _front_curve()
     x = x.copy()
     x[len(x) // 2:] = np.nan  # water lost half way
-    fe = v.front_errors(t, x, L, G)
+    fe = metrics.front_errors(t, x, L, G)
     assert not fe.complete and fe.reached[0]
 
 
 def test_front_wall_offset():
     t, x = _front_curve(delay=0.1)
-    fe = v.front_errors(t, x + 0.05, L, G, wall_x=0.05)
+    fe = metrics.front_errors(t, x + 0.05, L, G, wall_x=0.05)
     np.testing.assert_allclose(fe.dT, 0.1, atol=1e-3)
 
 
 def test_front_bad_input():
     with pytest.raises(ValueError):
-        v.front_errors([0.0, 1.0], [0.1], L, G)
+        metrics.front_errors([0.0, 1.0], [0.1], L, G)
     with pytest.raises(ValueError):
-        v.front_errors([1.0, 0.0], [0.1, 0.2], L, G)
+        metrics.front_errors([1.0, 0.0], [0.1, 0.2], L, G)
 
 
 # -- height ---------------------------------------------------------------------------------------
 def _height_curve(delay=0.0, tau_end=6.0, n=4000):
-    tau_e, He = v.load_martin_moyce_height()
+    tau_e, He = data.load_martin_moyce_height()
     tk = np.concatenate([[0.0], tau_e])
     Hk = np.concatenate([[1.0], He])
     t = np.linspace(0.0, tau_end / SQ1, n)
@@ -140,7 +140,7 @@ def _height_curve(delay=0.0, tau_end=6.0, n=4000):
 
 def test_height_errors_exact():
     t, h = _height_curve()
-    he = v.height_errors(t, h, L, G)
+    he = metrics.height_errors(t, h, L, G)
     assert he.table.shape == (17, 4)
     assert he.used.sum() == 14 and he.complete
     np.testing.assert_allclose(he.dH[he.used], 0.0, atol=1e-4)
@@ -149,17 +149,17 @@ def test_height_errors_exact():
 
 def test_height_errors_offset_and_delay():
     t, h = _height_curve()
-    he = v.height_errors(t, h + 0.02 * 2 * L, L, G)   # H raised by 0.02
+    he = metrics.height_errors(t, h + 0.02 * 2 * L, L, G)   # H raised by 0.02
     np.testing.assert_allclose(he.dH[he.used], 0.02, atol=1e-4)
     assert he.rms == pytest.approx(0.02, abs=1e-4)
     t, h = _height_curve(delay=0.1)
-    he = v.height_errors(t, h, L, G)
+    he = metrics.height_errors(t, h, L, G)
     assert np.all(he.dH[he.used] > 0)  # later collapse: higher column at the data tau
 
 
 def test_height_errors_short_run():
     t, h = _height_curve(tau_end=3.0)
-    he = v.height_errors(t, h, L, G)
+    he = metrics.height_errors(t, h, L, G)
     np.testing.assert_array_equal(he.missing, [3.06, 3.44])
     assert math.isnan(he.rms) and he.rms_available < 1e-4
     assert "NOT COVERED" in he.format()
@@ -168,11 +168,11 @@ def test_height_errors_short_run():
 # -- run-up ---------------------------------------------------------------------------------------
 def test_runup_errors():
     e = np.array([0.1, 0.3, 0.6, 0.2])
-    r = v.runup_errors(e, v.su_mirie_runup(e))
+    r = metrics.runup_errors(e, data.su_mirie_runup(e))
     np.testing.assert_allclose(r.d_su_mirie, 0.0, atol=1e-15)
     assert r.rms_su_mirie == 0.0
     assert r.cs_e.min() >= 0.1 and r.cs_e.max() <= 0.6 and r.cs_e.size == 19
-    r2 = v.runup_errors(e, v.su_mirie_runup(e) + 0.05)
+    r2 = metrics.runup_errors(e, data.su_mirie_runup(e) + 0.05)
     assert r2.rms_su_mirie == pytest.approx(0.05)
     assert math.isfinite(r2.rms_chan_street)
 
@@ -184,10 +184,10 @@ def test_plot_dam_break(tmp_path):
     th, h = _height_curve(n=500)
     # one time axis for both series
     h = np.interp(t, th, h)
-    out = v.plot_dam_break(t, x, h, L, G, tmp_path / "sub" / "dam.png", title="test")
+    out = plots.plot_dam_break(t, x, h, L, G, tmp_path / "sub" / "dam.png", title="test")
     data = open(out, "rb").read()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
-    out2 = v.plot_dam_break(t, None, h, L, G, tmp_path / "h_only.png")
+    out2 = plots.plot_dam_break(t, None, h, L, G, tmp_path / "h_only.png")
     assert open(out2, "rb").read()[:4] == b"\x89PNG"
 
 
@@ -205,17 +205,17 @@ def test_crest_speed_of_a_sampled_noisy_solitary_wave():
         t = np.arange(0.0, 2.5, 0.004) + rng.uniform(0.0, 0.004)
         gauges = {x: d + H / np.cosh(k * (x - c * t + 0.5)) ** 2 + rng.normal(0, 1e-4, t.size)
                   for x in (0.8, 1.0, 1.2)}
-        worst = max(worst, abs(v.crest_speed(t, gauges, still=d) / c - 1))
+        worst = max(worst, abs(metrics.crest_speed(t, gauges, still=d) / c - 1))
     assert worst < 0.005, worst
     # the still level defaults to each series' first sample; NaN gaps end the crest window
     y = d + H / np.cosh(k * (1.0 - c * t + 0.5)) ** 2
     y[:10] = np.nan
-    assert v.crest_time(t, y, d) == pytest.approx((1.5) / c, abs=1e-3)
-    assert v.crest_speed(t, {1.0: y}) != v.crest_speed(t, {1.0: y})    # one gauge: NaN
+    assert metrics.crest_time(t, y, d) == pytest.approx((1.5) / c, abs=1e-3)
+    assert metrics.crest_speed(t, {1.0: y}) != metrics.crest_speed(t, {1.0: y})    # one gauge: NaN
     clean = {x: d + H / np.cosh(k * (x - c * t + 0.5)) ** 2 for x in (0.8, 1.0, 1.2)}
-    assert v.crest_speed(t, clean) == pytest.approx(c, rel=0.005)       # still = first sample
+    assert metrics.crest_speed(t, clean) == pytest.approx(c, rel=0.005)       # still = first sample
     clean[1.4] = np.full(t.size, np.nan)                                 # a dry gauge: left out
-    assert v.crest_speed(t, clean) == pytest.approx(c, rel=0.005)
+    assert metrics.crest_speed(t, clean) == pytest.approx(c, rel=0.005)
 
 
 def test_slosh_extrema_find_each_wall_in_turn():
@@ -224,7 +224,7 @@ def test_slosh_extrema_find_each_wall_in_turn():
     right / left, within 10 ms of its time -- the noise alone moves the largest sample near
     the flat top by up to sqrt(2 * 3 sigma / |x''|) = 10 ms at the last, weakest one (the
     paper states its times to 0.1 s); none within the window of the record's ends."""
-    from taichi_fpm.validation import slosh_extrema
+    from taichi_fpm.cases.metrics import slosh_extrema
     rng = np.random.default_rng(3)
     t = np.arange(0.0, 2.5, 1.0 / 300.0)
     T, t1 = 1.15, 0.55

@@ -1,0 +1,30 @@
+"""Constants shared by every layer: particle kinds, stencil and row codes, diagnostics slots,
+limits.  This module is the bottom of the package: it imports nothing of the project.
+"""
+
+# -- particle kinds ------------------------------------------------------------------------------
+# ESCAPED: fluid that left the cell grid or the flow (solver.max_speed); it is kept, frozen
+# where it left, counted, and takes no part in anything.
+FLUID, WALL, DUMMY, ESCAPED = 0, 1, 2, 3
+KINDS = (FLUID, WALL, DUMMY, ESCAPED)
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy", ESCAPED: "escaped"}
+
+# -- MLS stencils (docs/method.md §2) -------------------------------------------------------------
+STENCIL_QUADRATIC, STENCIL_LINEAR, STENCIL_NONE = 0, 1, 2
+WEIGHTS = {"gaussian": 0, "spline4": 1, "bump": 2}      # run-time codes of the MLS weights
+MODES = {"diffuse": 0, "full": 1}                        # and of the derivative modes
+GAUSS_ALPHA = 6.25                                       # w = exp(-GAUSS_ALPHA q^2)
+
+# -- pressure-equation row types (docs/method.md §1.6) ---------------------------------------------
+ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN, ROW_EXTRAPOLATED = 0, 1, 2, 3, 4
+
+# -- slots of the per-step diagnostics field (Fields.diag) ------------------------------------------
+(D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, D_DRY, D_NAN,
+ D_NAN_AT, D_SHIFT_MAX, D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED, D_UMAX_HELD,
+ D_FREE_RATE) = range(17)
+N_DIAG = 32
+
+# -- limits --------------------------------------------------------------------------------------
+MAX_OBSTACLES = 8            # obstacle boxes the fields hold (body 0 is the container)
+MAX_PARTICLES = 50_000_000   # a scene asking for more is refused before anything is allocated
+INT_LIMIT = 2**31 - 1        # integer keys end up in i32 Taichi fields

@@ -1,0 +1,206 @@
+"""The point cloud: its motion (Eq. 3) with the penetration guard, and the corrections that
+keep it usable (docs/method.md §5): the speed guard (fluid faster than ``solver.max_speed``
+leaves the flow), particle shifting (Xu et al. 2009) with a Taylor velocity fix, an
+XSPH-type velocity filter, and the pair collision guard.
+"""
+import taichi as ti
+
+from ..constants import (D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE,
+                         D_PENETRATION, D_SHIFT_MAX, D_UMAX, D_UMAX_HELD, DUMMY, ESCAPED, FLUID,
+                         STENCIL_NONE, STENCIL_QUADRATIC, WALL)
+from .fields import Fields
+from .stencils import ballistic
+from .walls import guarded, wall_distance
+from .weights import pair_weight
+
+
+@ti.data_oriented
+class PointCloud:
+    def __init__(self, fields: Fields):
+        self.f = fields
+        self.dim = fields.dim
+
+    @ti.kernel
+    def advect(self, dt: float):
+        """Move fluid (Eq. 3); a particle closer than the guard distance to a wall is put back
+        to that distance and loses its velocity into the wall (counted in D_PENETRATION)."""
+        guard = self.f.prm[None].guard
+        self.f.diag[D_PENETRATION] = 0.0
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                x, v, hit = guarded(self.f, self.f.state[i].x + dt * self.f.state[i].v,
+                                    self.f.state[i].v, guard)
+                if hit:
+                    self.f.diag[D_PENETRATION] += 1.0
+                self.f.state[i].x = x
+                self.f.state[i].v = v
+
+    @ti.kernel
+    def speeds(self):
+        """After the projection: fluid faster than ``speed_limit`` (> 0) leaves the flow as ESCAPED
+        (frozen, out of every neighbour list; counted in D_FAST, the smallest id and its speed
+        in D_FAST_AT / D_FAST_SPEED).  Then the speeds Eq. 30 needs: D_UMAX over all fluid,
+        D_UMAX_HELD over fluid with a stencil, and D_FREE_RATE, the largest speed / allowed
+        move of a ballistic particle, whose allowed move is ``cfl_ballistic`` times its clearance (to
+        the nearest fluid or wall particle, less dx/2) but never less than cfl h0: a particle
+        that flies under gravity alone needs no stencil accuracy, only not to land in
+        anything; with cfl_ballistic <= 1/2 it covers at most half the gap a step, so it cannot pass
+        a wall or land inside the water."""
+        limit, free = self.f.prm[None].speed_limit, self.f.prm[None].cfl_ballistic
+        cfl_h0, half_dx = self.f.prm[None].cfl_h0, 0.5 * self.f.prm[None].dx
+        self.f.diag[D_FAST] = 0.0
+        self.f.diag[D_FAST_AT] = 2147483647.0
+        self.f.diag[D_UMAX] = 0.0
+        self.f.diag[D_UMAX_HELD] = 0.0
+        self.f.diag[D_FREE_RATE] = 0.0
+        for i in range(self.f.n[None]):
+            sp = self.f.state[i].v.norm()
+            if self.f.state[i].kind == FLUID and limit > 0.0 and sp > limit and sp < 1e30:
+                self.f.diag[D_FAST] += 1.0   # (NaN and inf are left to the failure report)
+                ti.atomic_min(self.f.diag[D_FAST_AT], ti.cast(self.f.state[i].id, float))
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                speed = self.f.state[i].v.norm()
+                if limit > 0.0 and speed > limit and speed < 1e30:
+                    if ti.cast(self.f.state[i].id, float) == self.f.diag[D_FAST_AT]:
+                        self.f.diag[D_FAST_SPEED] = speed
+                    self.f.state[i].kind = ESCAPED
+                    self.f.state[i].v = ti.Vector.zero(float, self.dim)
+                    self.f.state[i].p = 0.0
+                elif speed < 1e30:
+                    ti.atomic_max(self.f.diag[D_UMAX], speed)
+                    if free > 0.0 and ballistic(self.f, i):
+                        c = self.f.prm[None].h0
+                        xi = self.f.state[i].x
+                        for k in range(self.f.nnbr[i]):
+                            j = self.f.nbr[i, k]
+                            kj = self.f.state[j].kind
+                            if j != i and (kj == FLUID or kj == WALL):
+                                c = ti.min(c, (self.f.state[j].x - xi).norm())
+                        move = ti.max(cfl_h0, free * (c - half_dx))
+                        ti.atomic_max(self.f.diag[D_FREE_RATE], speed / move)
+                    else:
+                        ti.atomic_max(self.f.diag[D_UMAX_HELD], speed)
+
+    @ti.kernel
+    def shift(self, dt: float):
+        """Particle shifting after Xu et al. (2009): dr_i = C alpha sum_j (rbar_i/r_ij)^2 e_ij
+        over fluid and wall neighbours closer than 2 dx (e_ij = unit vector from j to i,
+        rbar_i their mean distance, alpha = U_max dt); on the free surface only the tangential
+        part. Then the first-order Taylor fix u_i += (dr_i . grad) u_i (at particles without a
+        quadratic fit as ``shifting.sparse`` says)."""
+        coefficient, limit = self.f.prm[None].shift_coefficient, self.f.prm[None].shift_limit
+        dx, guard, sparse = self.f.prm[None].dx, self.f.prm[None].guard, self.f.prm[None].shift_sparse
+        alpha = self.f.diag[D_UMAX] * dt
+        self.f.diag[D_SHIFT_MAX] = 0.0
+        for i in range(self.f.n[None]):
+            dr = ti.Vector.zero(float, self.dim)
+            st = self.f.stencil[i]
+            if self.f.state[i].kind == FLUID and st != STENCIL_NONE and \
+                    (st == STENCIL_QUADRATIC or sparse < 2):
+                xi = self.f.state[i].x
+                R = ti.Vector.zero(float, self.dim)
+                rsum, cnt = 0.0, 0
+                for k in range(1, self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    r = xi - self.f.state[j].x
+                    d = r.norm()
+                    kj = self.f.state[j].kind
+                    if kj != DUMMY and kj != ESCAPED and d < 2.0 * dx and d > 0.0:
+                        rsum += d
+                        cnt += 1
+                        R += r / (d * d * d)
+                if cnt > 0:
+                    rbar = rsum / cnt
+                    dr = coefficient * alpha * rbar * rbar * R
+                if self.f.surface[i]:
+                    gn = self.f.grad_n[i]
+                    nrm = -gn / ti.max(gn.norm(), 1e-30)   # outward surface normal
+                    dr -= dr.dot(nrm) * nrm
+                m = dr.norm()
+                if m > limit:
+                    dr *= limit / m
+                ti.atomic_max(self.f.diag[D_SHIFT_MAX], dr.norm())
+            self.f.dr[i] = dr
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                dr = self.f.dr[i]
+                du = ti.Vector.zero(float, self.dim)
+                if self.f.stencil[i] == STENCIL_QUADRATIC or sparse == 0:
+                    for k in range(self.f.nnbr[i]):
+                        du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
+                self.f.dv[i] = du
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                x = self.f.state[i].x + self.f.dr[i]
+                d, n, b = wall_distance(self.f, x)
+                if d >= guard:   # never shift a particle through the wall guard
+                    self.f.state[i].x = x
+                    self.f.state[i].v = self.f.state[i].v + self.f.dv[i]
+
+    @ti.kernel
+    def smooth_velocity(self):
+        """XSPH-type filter u_i += eps sum_j w_ij (u_j - u_i) / sum_j w_ij over fluid
+        neighbours (eps = ``shifting.velocity_filter``): damps the particle-scale velocity noise
+        that disorders the cloud."""
+        eps = self.f.prm[None].velocity_filter
+        for i in range(self.f.n[None]):
+            du = ti.Vector.zero(float, self.dim)
+            if self.f.state[i].kind == FLUID and self.f.stencil[i] != STENCIL_NONE:
+                ws = 0.0
+                for k in range(self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    if self.f.state[j].kind == FLUID:
+                        w = pair_weight(self.f, i, j)
+                        du += w * (self.f.state[j].v - self.f.state[i].v)
+                        ws += w
+                du *= eps / ti.max(ws, 1e-30)
+            self.f.dv[i] = du
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                self.f.state[i].v += self.f.dv[i]
+
+    @ti.kernel
+    def collide(self, first: ti.i32):
+        """Pair collision guard (after Koshizuka's MPS collision model): fluid pairs closer
+        than the collision distance lose (1 + e)/2 of their approaching normal relative velocity and are
+        pushed apart to that distance.  Pile-ups closer than ~dx/2 make every MLS stencil
+        around them ill-conditioned (the corner impacts of the dam break).  Each particle
+        takes half of a pair's push, and the penetration guard then undoes what a wall
+        forbids: a particle pinned in a corner keeps its place, and its partner keeps coming
+        at (1 - e)/2 of its speed.  Further passes (``first`` = 0; the pairs are counted in
+        the first) push the partner again."""
+        distance, restitution = self.f.prm[None].collision, self.f.prm[None].restitution
+        guard = self.f.prm[None].guard
+        if first:
+            self.f.diag[D_COLLISIONS] = 0.0
+        for i in range(self.f.n[None]):
+            dv = ti.Vector.zero(float, self.dim)
+            dx = ti.Vector.zero(float, self.dim)
+            if self.f.state[i].kind == FLUID:
+                xi, vi = self.f.state[i].x, self.f.state[i].v
+                for k in range(1, self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    if self.f.state[j].kind == FLUID:
+                        r = xi - self.f.state[j].x
+                        d = r.norm()
+                        if d < distance:
+                            e = ti.Vector.zero(float, self.dim)
+                            if d > 1e-9 * distance:
+                                e = r / d
+                            else:   # coincident (clamped into one corner point): split by id
+                                e[0] = ti.math.sign(ti.cast(self.f.state[i].id - self.f.state[j].id, float))
+                            vn = (vi - self.f.state[j].v).dot(e)
+                            if vn < 0.0:
+                                dv -= 0.5 * (1.0 + restitution) * vn * e
+                            dx += 0.5 * (distance - d) * e
+                            if first:
+                                self.f.diag[D_COLLISIONS] += 1.0
+            self.f.dv[i] = dv
+            self.f.dr[i] = dx
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                x, v, hit = guarded(self.f, self.f.state[i].x + self.f.dr[i],
+                                    self.f.state[i].v + self.f.dv[i], guard)
+                self.f.state[i].x = x
+                self.f.state[i].v = v

@@ -1,0 +1,185 @@
+"""All Taichi fields of a simulation, defined in one place and sized once.
+
+Fields are allocated for a capacity and used for ``n[None]`` particles, so one set of fields
+(and one compilation of every kernel over them) serves many particle clouds of the same
+dimension (:mod:`.pool` hands them out).  No field is scratch space for another quantity.
+"""
+import numpy as np
+import taichi as ti
+
+from ..constants import FLUID, MAX_OBSTACLES, N_DIAG
+from . import backend
+
+
+def parameter_struct(dim: int):
+    """The kernels' parameters (:class:`~.params.Parameters`) as one Taichi struct."""
+    vec = ti.types.vector(dim, float)
+    i32 = ti.i32
+    return ti.types.struct(
+        dx=float, h0=float, rho=float, nu=float, g=vec,
+        weight=i32, mode=i32, pivot=float, min_quadratic=i32, wall_linear=i32,
+        n0=float, beta=float, sparse=float, asymmetry=float, strong=float, min_wet=i32,
+        cone=float, cone_all=i32, cone_fluid=i32, cone_spray=float,
+        guard=float, slip=i32, extrapolate=i32, min_support=i32, volume=float, clamp=i32,
+        n_ref=float,
+        speed_limit=float, cfl_h0=float, cfl_ballistic=float, shifting=i32,
+        shift_coefficient=float, shift_limit=float, shift_sparse=i32, velocity_filter=float,
+        collision=float, restitution=float)
+
+
+@ti.data_oriented
+class Fields:
+    """Particle state, neighbour lists, stencils and solver vectors."""
+
+    def __init__(self, dim: int, capacity: int, max_neighbours: int):
+        self.dim, self.capacity, self.max_neighbours = dim, capacity, max_neighbours
+        vec = ti.types.vector(dim, float)
+        self.vec = vec
+        # Persistent per-particle state: reordered as one struct by the neighbour search.
+        # anchor: for a dummy, the id of the wall particle it backs (-1 otherwise)
+        # body: the solid a wall or dummy belongs to (0 container, b obstacle b; -1 fluid)
+        self.Particle = ti.types.struct(x=vec, v=vec, p=float, normal=vec, kind=ti.i32,
+                                        id=ti.i32, anchor=ti.i32, body=ti.i32)
+        self.index_of = ti.field(ti.i32, shape=capacity)  # id -> current (cell-order) index
+        self.state = self.Particle.field(shape=capacity)
+        self.sorted = self.Particle.field(shape=capacity)   # the state in cell order (reorder)
+        self.backup = self.Particle.field(shape=capacity)   # state before the step (retries)
+        self.n = ti.field(ti.i32, shape=())
+
+        # Run-time parameters (params.py), so that kernels compile once per dimension
+        self.prm = parameter_struct(dim).field(shape=())
+
+        # Neighbour lists: slot 0 is the particle itself.
+        self.nbr = ti.field(ti.i32, shape=(capacity, max_neighbours))
+        self.nnbr = ti.field(ti.i32, shape=capacity)
+        self.overflow = ti.field(ti.i32, shape=())      # largest count that did not fit
+        self.overflow_at = ti.field(ti.i32, shape=())   # a particle whose list overflowed
+
+        # Stencils: (D u)_i = sum_k c[i, k] u[nbr[i, k]]
+        self.active = ti.field(ti.i32, shape=capacity)  # takes part in stencils and the PPE
+        self.c_grad = ti.Vector.field(dim, float, shape=(capacity, max_neighbours))
+        self.c_lap = ti.field(float, shape=(capacity, max_neighbours))
+        self.stencil = ti.field(ti.i32, shape=capacity)  # STENCIL_* status
+        self.n_usable = ti.field(ti.i32, shape=capacity)  # points in the fit (itself included)
+        nb = 6 if dim == 2 else 10
+        self.mls_L = ti.Matrix.field(nb, nb, float, shape=capacity)   # Cholesky factor of S
+        self.mls_g0 = ti.Vector.field(nb, float, shape=capacity)      # S^-1 e0
+        self.mls_H = ti.Matrix.field(dim, nb, float, shape=capacity)  # rows g_a (- h_a)
+        self.mls_m = ti.Vector.field(nb, float, shape=capacity)       # Laplacian functional
+
+        # Pressure solve (bicgstab.py): row coefficients, right side and Krylov vectors
+        self.row = ti.field(ti.i32, shape=capacity)      # ROW_* type
+        self.c_row = ti.field(float, shape=(capacity, max_neighbours))
+        self.rhs = ti.field(float, shape=capacity)
+        self.sol = ti.field(float, shape=capacity)
+        self.kr = {name: ti.field(float, shape=capacity)
+                   for name in ("r", "r0", "p", "v", "s", "t")}
+        acc = ti.f64 if _f64_ok() else float   # reductions accumulate in f64 where it exists
+        self.scalars = ti.field(acc, shape=16)
+        # per-block partial sums: reductions in a fixed order, so runs are reproducible
+        self.block = 64
+        self.partials = ti.field(acc, shape=(capacity // self.block + 1, 4))
+
+        # Time step (velocity.py, surface.py, cloud.py)
+        self.u_tilde = ti.Vector.field(dim, float, shape=capacity)  # intermediate velocity
+        self.nsum = ti.field(float, shape=capacity)                  # kernel sum, Eq. 28
+        self.grad_n = ti.Vector.field(dim, float, shape=capacity)    # its gradient (shifting)
+        self.surface = ti.field(ti.i32, shape=capacity)              # free surface / dry wall
+        # what a correction of the point cloud (shift, collision, filter) moves each fluid
+        # particle by and changes its velocity by, before it is applied
+        self.dr = ti.Vector.field(dim, float, shape=capacity)
+        self.dv = ti.Vector.field(dim, float, shape=capacity)
+        self.diag = ti.field(float, shape=N_DIAG)                    # per-step diagnostics
+
+        # Analytic geometry (penetration guard): container box and obstacle boxes
+        self.max_obstacles = MAX_OBSTACLES
+        self.box_lo = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.box_hi = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.n_obstacles = ti.field(ti.i32, shape=())
+        # Prescribed rigid motion of each solid (motion.py): velocity and acceleration at the
+        # new time level, and the displacement of this step
+        self.body_u = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.body_a = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        self.body_step = ti.Vector.field(dim, float, shape=self.max_obstacles + 1)
+        # rotating solids (rigid.py): flag, pivot now and before the step, rotation from the
+        # reference configuration and this step's increment, angular velocity and acceleration
+        nb = self.max_obstacles + 1
+        self.body_rot = ti.field(ti.i32, shape=nb)
+        self.body_c = ti.Vector.field(dim, float, shape=nb)
+        self.body_c_old = ti.Vector.field(dim, float, shape=nb)
+        self.body_R = ti.Matrix.field(dim, dim, float, shape=nb)
+        self.body_dR = ti.Matrix.field(dim, dim, float, shape=nb)
+        self.body_w = ti.Vector.field(3, float, shape=nb)
+        self.body_al = ti.Vector.field(3, float, shape=nb)
+        self.open_top = ti.field(ti.i32, shape=())
+
+    def set_parameters(self, values: dict):
+        """Fill the parameter struct (``Parameters.kernel_values()``, plus ``n_ref``)."""
+        for k, v in values.items():
+            getattr(self.prm, k)[None] = v
+
+    def reset_bodies(self):
+        """Every solid at rest and unturned (a reused set of fields keeps no earlier motion)."""
+        for f in (self.body_u, self.body_a, self.body_step, self.body_c, self.body_c_old,
+                  self.body_w, self.body_al, self.body_rot):
+            f.fill(0)
+        eye = np.eye(self.dim).tolist()
+        for b in range(self.max_obstacles + 1):
+            self.body_R[b], self.body_dR[b] = eye, eye
+
+
+@ti.kernel
+def backup_state(f: ti.template()):
+    """Keep the state at the start of a step, so the step can be redone with a smaller dt."""
+    for i in range(f.n[None]):
+        f.backup[i] = f.state[i]
+
+
+@ti.kernel
+def restore_state(f: ti.template()):
+    """Back to the state saved by backup_state (order and id map included)."""
+    for i in range(f.n[None]):
+        f.state[i] = f.backup[i]
+        f.index_of[f.backup[i].id] = i
+
+
+def _f64_ok() -> bool:
+    try:
+        return backend.current().arch != "vulkan"
+    except RuntimeError:
+        return True
+
+
+def load_state(f: Fields, x, kind, normal=None, v=None, p=None, ids=None, anchor=None,
+               body=None):
+    """Copy a particle cloud (numpy arrays) into the fields; ids default to 0..n-1."""
+    n = len(x)
+    if n > f.capacity:
+        raise ValueError(f"{n} particles exceed the field capacity {f.capacity}")
+    dt = np.float64 if _is_f64() else np.float32
+    pad = lambda a, shape: np.concatenate([a, np.zeros((f.capacity - n,) + shape, a.dtype)])
+    zeros = np.zeros((n, f.dim))
+    f.state.x.from_numpy(pad(np.asarray(x, dt), (f.dim,)))
+    f.state.v.from_numpy(pad(np.asarray(zeros if v is None else v, dt), (f.dim,)))
+    f.state.normal.from_numpy(pad(np.asarray(zeros if normal is None else normal, dt), (f.dim,)))
+    f.state.p.from_numpy(pad(np.asarray(np.zeros(n) if p is None else p, dt), ()))
+    f.state.kind.from_numpy(pad(np.asarray(kind, np.int32), ()))
+    ids = np.arange(n) if ids is None else ids
+    f.state.id.from_numpy(pad(np.asarray(ids, np.int32), ()))
+    anchor = np.full(n, -1) if anchor is None else anchor
+    f.state.anchor.from_numpy(pad(np.asarray(anchor, np.int32), ()))
+    body = np.where(np.asarray(kind) == FLUID, -1, 0) if body is None else body
+    f.state.body.from_numpy(pad(np.asarray(body, np.int32), ()))
+    f.index_of.from_numpy(pad(np.argsort(ids).astype(np.int32), ()))
+    f.n[None] = n
+
+
+def read_state(f: Fields) -> dict:
+    """Particle state as numpy arrays (first n entries), in the current (cell) order."""
+    n = f.n[None]
+    return {k: getattr(f.state, k).to_numpy()[:n]
+            for k in ("x", "v", "p", "normal", "kind", "id", "anchor", "body")}
+
+
+def _is_f64() -> bool:
+    return backend.current().precision == "f64"

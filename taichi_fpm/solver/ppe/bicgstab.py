@@ -1,0 +1,206 @@
+"""Matrix-free BiCGSTAB (van der Vorst 1992) over the stencil operator.
+
+The operator is (A x)_i = sum_k c_row[i, k] x[nbr[i, k]]; a row with no neighbour list (dummy
+particles) is the identity.  The system is Jacobi-preconditioned by scaling each row (and its
+right side) by its diagonal once, before the solve (``PressureRows.assemble``), so the iteration
+itself is plain BiCGSTAB and the residual is that of the scaled system.
+
+One iteration is five kernels (two operator applications, three vector updates, the dot
+products fused into them); the scalars (rho, alpha, omega, the dots) live in a field, and the
+host reads the residual only every ``check_every`` iterations.  Dot products are summed per
+block of rows and then in block order, so a solve gives the same bits on every run.
+"""
+import math
+from dataclasses import dataclass
+
+import taichi as ti
+
+from ..fields import Fields
+
+# slots of Fields.scalars
+RHO, ALPHA, OMEGA, R0V, TS, TT, RR, BB, RHO_NEW, BREAK = range(10)
+
+
+@dataclass
+class SolveResult:
+    converged: bool
+    iterations: int
+    residual: float          # ||b - A x|| / ||b|| of the scaled system
+    restarts: int
+
+    def describe(self) -> str:
+        state = "converged" if self.converged else "did NOT converge"
+        return (f"BiCGSTAB {state} after {self.iterations} iterations, relative residual "
+                f"{self.residual:.3e}" + (f", {self.restarts} restarts" if self.restarts else ""))
+
+
+@ti.data_oriented
+class BiCGSTAB:
+    def __init__(self, fields: Fields):
+        self.f = fields
+        k = fields.kr
+        self.r, self.r0, self.p, self.v, self.s, self.t = (k[n] for n in
+                                                           ("r", "r0", "p", "v", "s", "t"))
+        self.x, self.b, self.sc = fields.sol, fields.rhs, fields.scalars
+
+    @ti.func
+    def apply(self, src: ti.template(), i):
+        s = 0.0
+        if self.f.nnbr[i] == 0:
+            s = src[i]
+        for k in range(self.f.nnbr[i]):
+            s += self.f.c_row[i, k] * src[self.f.nbr[i, k]]
+        return s
+
+    @ti.kernel
+    def matvec(self, src: ti.template(), dst: ti.template()):
+        for i in range(self.f.n[None]):
+            dst[i] = self.apply(src, i)
+
+    # Reductions: each block of B rows sums serially into partials[b, c], then the partials
+    # are added in block order: the same sum on every run and thread count (an atomic
+    # top-level sum is not, and made whole runs irreproducible).
+    @ti.func
+    def rows(self, b):
+        B = ti.static(self.f.block)
+        return b * B, ti.min((b + 1) * B, self.f.n[None])
+
+    @ti.func
+    def blocks(self):
+        return (self.f.n[None] + self.f.block - 1) // self.f.block
+
+    @ti.func
+    def total(self, c: ti.template(), slot: ti.template()):
+        ti.loop_config(serialize=True)
+        s = 0.0
+        for b in range(self.blocks()):
+            s += self.f.partials[b, c]
+        self.sc[slot] = s
+
+    @ti.kernel
+    def _start(self):
+        """r = b - A x, r0 = p = r, rho = r0.r, bb = b.b."""
+        self.sc[BREAK] = 0.0
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            rr, bb = 0.0, 0.0
+            for i in range(lo, hi):
+                ri = self.b[i] - self.apply(self.x, i)
+                self.r[i] = ri
+                self.r0[i] = ri
+                self.p[i] = ri
+                rr += ri * ri
+                bb += self.b[i] * self.b[i]
+            self.f.partials[b, 0] = rr
+            self.f.partials[b, 1] = bb
+        self.total(0, RHO)
+        self.total(0, RR)
+        self.total(1, BB)
+
+    @ti.kernel
+    def _k1(self):
+        """v = A p, r0.v"""
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            s = 0.0
+            for i in range(lo, hi):
+                vi = self.apply(self.p, i)
+                self.v[i] = vi
+                s += self.r0[i] * vi
+            self.f.partials[b, 0] = s
+        self.total(0, R0V)
+
+    @ti.kernel
+    def _k2(self):
+        """alpha = rho / r0.v, s = r - alpha v"""
+        alpha = 0.0
+        if self.sc[R0V] != 0.0:
+            alpha = self.sc[RHO] / self.sc[R0V]
+        else:
+            self.sc[BREAK] = 1.0
+        self.sc[ALPHA] = alpha
+        for i in range(self.f.n[None]):
+            self.s[i] = self.r[i] - alpha * self.v[i]
+
+    @ti.kernel
+    def _k3(self):
+        """t = A s, t.s, t.t"""
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            ts, tt = 0.0, 0.0
+            for i in range(lo, hi):
+                ti_ = self.apply(self.s, i)
+                self.t[i] = ti_
+                ts += ti_ * self.s[i]
+                tt += ti_ * ti_
+            self.f.partials[b, 0] = ts
+            self.f.partials[b, 1] = tt
+        self.total(0, TS)
+        self.total(1, TT)
+
+    @ti.kernel
+    def _k4(self):
+        """omega = t.s / t.t, x += alpha p + omega s, r = s - omega t, rho' = r0.r, r.r"""
+        omega = 0.0
+        if self.sc[TT] > 0.0:
+            omega = self.sc[TS] / self.sc[TT]
+        if omega == 0.0:
+            self.sc[BREAK] = 1.0
+        self.sc[OMEGA] = omega
+        alpha = self.sc[ALPHA]
+        for b in range(self.blocks()):
+            lo, hi = self.rows(b)
+            rn, rr = 0.0, 0.0
+            for i in range(lo, hi):
+                self.x[i] += alpha * self.p[i] + omega * self.s[i]
+                ri = self.s[i] - omega * self.t[i]
+                self.r[i] = ri
+                rn += self.r0[i] * ri
+                rr += ri * ri
+            self.f.partials[b, 0] = rn
+            self.f.partials[b, 1] = rr
+        self.total(0, RHO_NEW)
+        self.total(1, RR)
+
+    @ti.kernel
+    def _k5(self):
+        """beta = (rho'/rho)(alpha/omega), p = r + beta (p - omega v)"""
+        beta = 0.0
+        if self.sc[RHO] != 0.0 and self.sc[OMEGA] != 0.0:
+            beta = (self.sc[RHO_NEW] / self.sc[RHO]) * (self.sc[ALPHA] / self.sc[OMEGA])
+        else:
+            self.sc[BREAK] = 1.0
+        omega = self.sc[OMEGA]
+        self.sc[RHO] = self.sc[RHO_NEW]
+        for i in range(self.f.n[None]):
+            self.p[i] = self.r[i] + beta * (self.p[i] - omega * self.v[i])
+
+    def solve(self, tol: float = 1e-6, max_iterations: int = 1000,
+              check_every: int = 4, max_restarts: int = 5) -> SolveResult:
+        """Solve A x = b from the current x (warm start) to ||r|| <= tol ||b||."""
+        self._start()
+        bnorm = math.sqrt(self.sc[BB])
+        if bnorm == 0.0:
+            self.x.fill(0.0)
+            return SolveResult(True, 0, 0.0, 0)
+        res = math.sqrt(self.sc[RR]) / bnorm
+        it, restarts = 0, 0
+        while res > tol and it < max_iterations:
+            for _ in range(min(check_every, max_iterations - it)):
+                self._k1()
+                self._k2()
+                self._k3()
+                self._k4()
+                self._k5()
+                it += 1
+            res = math.sqrt(self.sc[RR]) / bnorm
+            if not math.isfinite(res):
+                return SolveResult(False, it, res, restarts)
+            if self.sc[BREAK] != 0.0 and res > tol:
+                # breakdown (rho, r0.v or omega vanished): restart from the current iterate
+                if restarts >= max_restarts:
+                    break
+                restarts += 1
+                self._start()
+                res = math.sqrt(self.sc[RR]) / bnorm
+        return SolveResult(res <= tol, it, res, restarts)

@@ -1,0 +1,292 @@
+"""Moving-least-squares stencils (paper §2.3-2.4, docs/method.md §2).
+
+At every active particle i we fit a complete quadratic (6 terms in 2D, Eq. 11; 10 in 3D,
+Eq. 12) in the shifted, scaled coordinates (x - x_i)/h0 to its active neighbours, weighted by
+w(|x - x_j| / h0), and store per-neighbour coefficients so that
+
+    (d u/d x_a)_i ~ sum_k c_grad[i, k][a] u[nbr[i, k]],     (Lap u)_i ~ sum_k c_lap[i, k] u[...]
+
+Two derivative modes:
+- ``diffuse``: derivatives of the fitted polynomial at its centre (a_1/h0, ..., 2(a_xx+a_yy)/h0^2).
+- ``full``: derivatives of the MLS approximant itself, Eqs. 22-27, with the weights
+  differentiated with respect to the evaluation point.  With g0 = S^-1 e0, g_a = S^-1 b'_a,
+  h_a = S^-1 (S'_a g0), q_a = 2 (g_a - h_a), m = S^-1 (b''_L - S''_L g0 - sum_a S'_a q_a):
+      c_grad_ja = w_j (g_a - h_a).b_j + w'_ja g0.b_j                        (Eq. 26)
+      c_lap_j  = w_j m.b_j + sum_a w'_ja q_a.b_j + (Lap w)_j g0.b_j         (Eq. 27, traced)
+  Only matrix-vector products with S' and S'' are needed, one pass over the neighbours each.
+
+Both reproduce every quadratic exactly.  Fallbacks (docs/method.md §2): a neighbourhood whose moment
+matrix has a tiny Cholesky pivot (relative to its diagonal) or fewer points than basis terms is
+fitted with the linear basis (first derivatives only, no Laplacian: STENCIL_LINEAR); fewer than
+dim + 1 usable points, or a failed linear fit, gives STENCIL_NONE (no derivatives at all).
+"""
+import taichi as ti
+
+from ..constants import DUMMY, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, WALL
+from .fields import Fields
+from .weights import n_basis, weight_terms
+
+
+@ti.data_oriented
+class Stencils:
+    """Builds c_grad / c_lap for every active particle of a :class:`Fields`."""
+
+    def __init__(self, fields: Fields):
+        self.f = fields
+        self.dim = fields.dim
+        self.nb = n_basis(self.dim)
+        # indices of the squared terms in the basis (Eqs. 11, 12)
+        self.sq = (3, 5) if self.dim == 2 else (4, 6, 8)
+        self.counts = ti.field(ti.i32, shape=3)
+
+    # -- basis --------------------------------------------------------------------------
+    @ti.func
+    def basis(self, d):
+        """Quadratic basis at scaled offset d (Eq. 11 / Eq. 12 order)."""
+        b = ti.Vector.zero(float, self.nb)
+        b[0] = 1.0
+        if ti.static(self.dim == 2):
+            b[1], b[2] = d[0], d[1]
+            b[3], b[4], b[5] = d[0] * d[0], d[0] * d[1], d[1] * d[1]
+        else:
+            b[1], b[2], b[3] = d[0], d[1], d[2]
+            b[4], b[5], b[6] = d[0] * d[0], d[0] * d[1], d[1] * d[1]
+            b[7], b[8], b[9] = d[1] * d[2], d[2] * d[2], d[0] * d[2]
+        return b
+
+    @ti.func
+    def mask(self, quadratic: ti.i32):
+        m = ti.Vector.zero(float, self.nb)
+        for a in ti.static(range(self.nb)):
+            if a <= self.dim or quadratic:
+                m[a] = 1.0
+        return m
+
+    # -- small dense SPD solve, unrolled -----------------------------------------------------
+    @ti.func
+    def cholesky(self, S):
+        """Lower factor L of S = L L^T; ok = 0 when a pivot is tiny relative to its diagonal."""
+        L = ti.Matrix.zero(float, self.nb, self.nb)
+        ok = 1
+        for j in ti.static(range(self.nb)):
+            s = S[j, j]
+            for k in ti.static(range(j)):
+                s -= L[j, k] * L[j, k]
+            if s <= self.f.prm[None].pivot * S[j, j] or S[j, j] <= 0.0:
+                ok = 0
+                s = 1.0
+            L[j, j] = ti.sqrt(s)
+            for i in ti.static(range(j + 1, self.nb)):
+                t = S[i, j]
+                for k in ti.static(range(j)):
+                    t -= L[i, k] * L[j, k]
+                L[i, j] = t / L[j, j]
+        return L, ok
+
+    @ti.func
+    def solve(self, L, rhs):
+        y = ti.Vector.zero(float, self.nb)
+        for i in ti.static(range(self.nb)):
+            t = rhs[i]
+            for k in ti.static(range(i)):
+                t -= L[i, k] * y[k]
+            y[i] = t / L[i, i]
+        x = ti.Vector.zero(float, self.nb)
+        for i in ti.static(range(self.nb - 1, -1, -1)):
+            t = y[i]
+            for k in ti.static(range(i + 1, self.nb)):
+                t -= L[k, i] * x[k]
+            x[i] = t / L[i, i]
+        return x
+
+    # -- per-neighbour geometry --------------------------------------------------------------
+    @ti.func
+    def usable(self, i, j) -> ti.i32:
+        return self.f.active[j] and self.f.state[j].kind != DUMMY
+
+    @ti.func
+    def neighbour(self, i, k, m):
+        """b_j (masked), w_j, grad_x w_j (w.r.t. the evaluation point) and Lap w_j."""
+        j = self.f.nbr[i, k]
+        h0 = self.f.prm[None].h0
+        r = self.f.state[j].x - self.f.state[i].x
+        q = r.norm() / h0
+        w, wq, w2 = weight_terms(self.f.prm[None].weight, q)
+        gw = -wq * r / (h0 * h0)           # d/dx_i of w(|x_i - x_j|/h0)
+        lw = (w2 + (self.dim - 1) * wq) / (h0 * h0)
+        b = self.basis(r / h0) * m
+        return b, w, gw, lw
+
+    # -- the stencil kernel ------------------------------------------------------------------
+    @ti.func
+    def fit(self, i, quadratic: ti.i32):
+        """Assemble and factor the moment matrix S (Eq. 19) with the chosen basis."""
+        m = self.mask(quadratic)
+        S = ti.Matrix.zero(float, self.nb, self.nb)
+        for k in range(self.f.nnbr[i]):
+            if self.usable(i, self.f.nbr[i, k]):
+                b, w, gw, lw = self.neighbour(i, k, m)
+                S += w * b.outer_product(b)
+        for a in ti.static(range(self.nb)):  # unused terms: identity rows
+            if m[a] == 0.0:
+                S[a, a] = 1.0
+        L, ok = self.cholesky(S)
+        return L, ok, m
+
+    @ti.kernel
+    def _factor(self):
+        """Status, Cholesky factor of S, g0 = S^-1 e0, g_a = S^-1 b'_a, diffuse Laplacian."""
+        for c in ti.static(range(3)):
+            self.counts[c] = 0
+        for i in range(self.f.n[None]):
+            status = STENCIL_NONE
+            self.f.n_usable[i] = 0
+            if self.f.active[i] and self.f.state[i].kind != DUMMY:
+                npts = 0
+                for k in range(self.f.nnbr[i]):
+                    npts += self.usable(i, self.f.nbr[i, k])
+                self.f.n_usable[i] = npts
+                quadratic = ti.cast(npts >= self.f.prm[None].min_quadratic, ti.i32)
+                if self.f.state[i].kind == WALL and self.f.prm[None].wall_linear:
+                    quadratic = 0   # wall rows need first derivatives only
+                tries = 0
+                if npts >= self.dim + 1:
+                    tries = 1 + quadratic
+                for _ in range(tries):  # quadratic, then linear; a runtime loop keeps JIT short
+                    if status == STENCIL_NONE:
+                        L, ok, m = self.fit(i, quadratic)
+                        if ok:
+                            status = STENCIL_LINEAR - quadratic
+                            self.first_solves(i, L, m)
+                        quadratic = 0
+                ti.atomic_add(self.counts[status], 1)
+            self.f.stencil[i] = status
+
+    @ti.func
+    def first_solves(self, i, L, m):
+        h0 = self.f.prm[None].h0
+        self.f.mls_L[i] = L
+        e0 = ti.Vector.zero(float, self.nb)
+        e0[0] = 1.0
+        self.f.mls_g0[i] = self.solve(L, e0)
+        for a in ti.static(range(self.dim)):
+            ea = ti.Vector.zero(float, self.nb)
+            ea[1 + a] = 1.0 / h0
+            ga = self.solve(L, ea)
+            for c in ti.static(range(self.nb)):
+                self.f.mls_H[i][a, c] = ga[c]
+        self.f.mls_m[i] = self.solve(L, self.laplacian_functional(m))
+
+    @ti.func
+    def laplacian_functional(self, m):
+        """b''_L: the Laplacian of the scaled basis at the centre."""
+        h0 = self.f.prm[None].h0
+        bL = ti.Vector.zero(float, self.nb)
+        for a in ti.static(self.sq):
+            bL[a] = 2.0 / (h0 * h0) * m[a]
+        return bL
+
+    @ti.func
+    def has_fit(self, i) -> ti.i32:
+        return self.f.stencil[i] != STENCIL_NONE
+
+    @ti.kernel
+    def _full_correction(self):
+        """Eqs. 22-25: H_a = g_a - S^-1 S'_a g0, m = S^-1 (b''_L - S''_L g0 - sum_a S'_a q_a)."""
+        for i in range(self.f.n[None]):
+            if self.has_fit(i):
+                m = self.mask(self.f.stencil[i] == STENCIL_QUADRATIC)
+                L, g0 = self.f.mls_L[i], self.f.mls_g0[i]
+                V = ti.Matrix.zero(float, self.dim, self.nb)   # rows S'_a g0
+                u = ti.Vector.zero(float, self.nb)             # S''_L g0
+                for k in range(self.f.nnbr[i]):
+                    if self.usable(i, self.f.nbr[i, k]):
+                        b, w, gw, lw = self.neighbour(i, k, m)
+                        V += (b.dot(g0) * gw).outer_product(b)
+                        u += lw * b.dot(g0) * b
+                H = self.f.mls_H[i]
+                for a in ti.static(range(self.dim)):
+                    ha = self.solve(L, ti.Vector([V[a, c] for c in ti.static(range(self.nb))]))
+                    for c in ti.static(range(self.nb)):
+                        H[a, c] -= ha[c]
+                self.f.mls_H[i] = H
+                t = ti.Vector.zero(float, self.nb)             # sum_a S'_a q_a, q_a = 2 H_a
+                for k in range(self.f.nnbr[i]):
+                    if self.usable(i, self.f.nbr[i, k]):
+                        b, w, gw, lw = self.neighbour(i, k, m)
+                        t += 2.0 * gw.dot(H @ b) * b
+                self.f.mls_m[i] = self.solve(L, (self.laplacian_functional(m) - u - t) * m)
+
+    @ti.kernel
+    def _coefficients(self, full: ti.i32):
+        """Per-neighbour coefficients (Eq. 26, and Eq. 27 traced for the Laplacian)."""
+        for i in range(self.f.n[None]):
+            quadratic = self.f.stencil[i] == STENCIL_QUADRATIC
+            m = self.mask(quadratic)
+            H, g0, mL = self.f.mls_H[i], self.f.mls_g0[i], self.f.mls_m[i]
+            for k in range(self.f.nnbr[i]):
+                cg = ti.Vector.zero(float, self.dim)
+                cl = 0.0
+                if self.has_fit(i) and self.usable(i, self.f.nbr[i, k]):
+                    b, w, gw, lw = self.neighbour(i, k, m)
+                    hb = H @ b
+                    cg = w * hb
+                    cl = w * mL.dot(b)
+                    if full:
+                        bg = b.dot(g0)
+                        cg += gw * bg
+                        cl += 2.0 * gw.dot(hb) + lw * bg
+                    if not quadratic:
+                        cl = 0.0
+                self.f.c_grad[i, k] = cg
+                self.f.c_lap[i, k] = cl
+
+    def build(self, full: bool = None):
+        """Build every stencil; ``full``: the MLS derivatives of Eqs. 22-27, else diffuse
+        (default: as the parameter struct's ``mode`` says, read from the device)."""
+        if full is None:
+            full = self.f.prm.mode[None] == 1
+        self._factor()
+        if full:
+            self._full_correction()
+        self._coefficients(int(full))
+
+    def status_counts(self) -> dict:
+        """{quadratic, linear, none}: the stencil status over active particles (a host read)."""
+        c = self.counts.to_numpy()
+        return {"quadratic": int(c[0]), "linear": int(c[1]), "none": int(c[2])}
+
+    # -- applying stencils (used by tests and by the solver) ---------------------------------
+    @ti.kernel
+    def gradient(self, u: ti.template(), out: ti.template()):
+        for i in range(self.f.n[None]):
+            g = ti.Vector.zero(float, self.dim)
+            for k in range(self.f.nnbr[i]):
+                g += self.f.c_grad[i, k] * u[self.f.nbr[i, k]]
+            out[i] = g
+
+    @ti.kernel
+    def laplacian(self, u: ti.template(), out: ti.template()):
+        for i in range(self.f.n[None]):
+            s = 0.0
+            for k in range(self.f.nnbr[i]):
+                s += self.f.c_lap[i, k] * u[self.f.nbr[i, k]]
+            out[i] = s
+
+    @ti.kernel
+    def normal_derivative(self, u: ti.template(), out: ti.template()):
+        """n . grad u with the particle's stored normal (wall rows of the PPE, Eq. 9)."""
+        for i in range(self.f.n[None]):
+            s = 0.0
+            nrm = self.f.state[i].normal
+            for k in range(self.f.nnbr[i]):
+                s += nrm.dot(self.f.c_grad[i, k]) * u[self.f.nbr[i, k]]
+            out[i] = s
+
+
+@ti.func
+def ballistic(f: ti.template(), i) -> ti.i32:
+    """Too thinly supported for a pressure gradient (no fit, or fewer usable points than
+    ``free_surface.min_support``: a splash or a detached tip): it flies under gravity alone
+    with p = 0."""
+    return f.stencil[i] == STENCIL_NONE or f.n_usable[i] < f.prm[None].min_support

@@ -1,0 +1,183 @@
+"""One time step n -> n+1 of the projection method (paper Fig. 1, docs/method.md §1), as named
+sub-steps in the paper's order:
+
+  1. walls to t^{n+1}, fluid moved by Eq. 3 with the penetration guard;
+  2. neighbour search at the new positions (the particles are reordered into cell order);
+  3. free surface (Eqs. 28-29) and wet/dry walls, then the MLS stencils;
+  4. intermediate velocity (Eq. 4);
+  5. pressure rows (Eq. 7, Eq. 9 at walls) and BiCGSTAB, warm-started from p^n;
+  6. projection (Eq. 5), then the point-cloud guards and corrections.
+
+A :class:`TimeStep` belongs to one simulation (a test may replace one of its sub-steps); the
+kernels it calls are a shared :class:`~.pool.KernelSet`.  Each phase clock waits for the
+device first, so on a GPU a phase is charged with its own kernels.
+"""
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import taichi as ti
+
+from ..constants import (D_BALLISTIC, D_COLLISIONS, D_DRY, D_FALLBACK, D_FAST, D_FAST_AT,
+                         D_FAST_SPEED, D_FREE_RATE, D_NAN, D_NINTERIOR, D_NSUM, D_PENETRATION,
+                         D_SHIFT_MAX, D_SURFACE, D_UMAX, D_UMAX_HELD, FLUID, MODES)
+from .params import Parameters
+from .ppe import SolveResult
+from .pool import KernelSet
+
+PHASES = ("advect", "neighbours", "stencils", "ppe", "project")
+
+
+@dataclass
+class StepInfo:
+    step: int
+    t: float
+    dt: float
+    ppe: SolveResult
+    umax: float
+    surface: int
+    fallback: int
+    ballistic: int
+    dry_walls: int
+    penetration: int
+    mean_n_ratio: float
+    shift_max: float
+    collisions: int = 0
+    nan: int = 0
+    retries: int = 0
+    escaped: int = 0
+    fast: int = 0          # fluid faster than solver.max_speed, removed in this step
+    fast_id: int = -1
+    fast_speed: float = 0.0
+    umax_held: float = 0.0  # max speed of fluid with a stencil
+    free_rate: float = 0.0  # max speed / allowed move of a ballistic particle (1/s)
+    timings: dict = field(default_factory=dict)
+
+    def record(self) -> dict:
+        return {"step": self.step, "t": self.t, "dt": self.dt, "ppe_iterations": self.ppe.iterations,
+                "ppe_residual": self.ppe.residual, "ppe_converged": self.ppe.converged,
+                "surface": self.surface, "fallback": self.fallback, "ballistic": self.ballistic,
+                "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
+                "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
+                "collisions": self.collisions, "retries": self.retries, "escaped": self.escaped,
+                "too_fast": self.fast}
+
+
+class TimeStep:
+    def __init__(self, kernels: KernelSet, params: Parameters, bodies, solver, log=print):
+        """``bodies``: the moving solids (:class:`~taichi_fpm.setup.BodyMotions`);
+        ``solver``: the scene's ``solver`` section (tolerance, iteration cap, checks)."""
+        self.k, self.p, self.bodies, self.solver, self.log = kernels, params, bodies, solver, log
+        self.timings = {k: 0.0 for k in PHASES}
+        self.n_ref = None     # reference kernel sum of the volume correction (first step)
+
+    @contextmanager
+    def phase(self, name: str):
+        ti.sync()
+        t0 = time.perf_counter()
+        yield
+        ti.sync()
+        self.timings[name] += time.perf_counter() - t0
+
+    # -- the sub-steps, in order ----------------------------------------------------------------
+    def move_walls(self, t0: float, t1: float) -> None:
+        """Moving solids to t1 first: the fluid is guarded against the walls at t^{n+1}."""
+        if self.bodies:
+            self.k.walls.set_bodies(self.bodies, t0, t1)
+            self.k.walls.move()
+
+    def advect(self, dt: float) -> None:
+        self.k.cloud.advect(dt)
+
+    def find_neighbours(self) -> int:
+        """Cell lists and neighbour lists; the number of fluid particles that left the grid."""
+        return self.k.cells.update(self.p.h0)
+
+    def detect_surface(self) -> None:
+        self.k.surface.detect(self.p.cones)
+
+    def build_stencils(self) -> None:
+        self.k.stencils.build(self.p.mode == MODES["full"])
+
+    def intermediate_velocity(self, dt: float) -> None:
+        self.k.velocity.intermediate_velocity(dt)
+
+    def pressure_rows(self, dt: float) -> None:
+        if self.p.volume > 0 and self.n_ref is None:
+            self.set_reference_sum()
+        self.k.rows.right_sides(dt)
+        self.k.rows.assemble()
+
+    def solve_pressure(self) -> SolveResult:
+        s = self.solver
+        return self.k.bicgstab.solve(s.tolerance, s.max_iterations, s.check_every)
+
+    def project(self, dt: float) -> None:
+        self.k.projection.project(dt)
+
+    def correct_cloud(self, dt: float) -> None:
+        """The speed guard, then shifting, the velocity filter and the collision guard."""
+        c, p = self.k.cloud, self.p
+        c.speeds()
+        if p.shifting:
+            c.shift(dt)
+        if p.velocity_filter > 0:
+            c.smooth_velocity()
+        if p.collision > 0:
+            for k in range(p.collision_passes):
+                c.collide(int(k == 0))
+
+    # -- one attempt ------------------------------------------------------------------------------
+    def __call__(self, t: float, dt: float):
+        """Sub-steps 1-6 from the state at t.  Returns (solve result, fluid particles that
+        left the grid); a neighbour-search error propagates (the caller reports it)."""
+        with self.phase("advect"):
+            self.move_walls(t, t + dt)
+            self.advect(dt)
+        with self.phase("neighbours"):
+            escaped = self.find_neighbours()
+        with self.phase("stencils"):
+            self.detect_surface()
+            self.build_stencils()
+        with self.phase("ppe"):
+            self.intermediate_velocity(dt)
+            self.pressure_rows(dt)
+            res = self.solve_pressure()
+        with self.phase("project"):
+            self.project(dt)
+            self.correct_cloud(dt)
+        return res, escaped
+
+    def info(self, step: int, t: float, dt: float, res: SolveResult) -> StepInfo:
+        """What the step's diagnostics say (one read of the diagnostics field)."""
+        diag = self.k.f.diag.to_numpy()
+        info = StepInfo(step=step, t=t, dt=dt, ppe=res, umax=float(diag[D_UMAX]),
+                        surface=int(diag[D_SURFACE]), fallback=int(diag[D_FALLBACK]),
+                        ballistic=int(diag[D_BALLISTIC]), dry_walls=int(diag[D_DRY]),
+                        penetration=int(diag[D_PENETRATION]),
+                        mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.p.n0),
+                        shift_max=float(diag[D_SHIFT_MAX]),
+                        collisions=int(diag[D_COLLISIONS]) // 2, nan=int(diag[D_NAN]))
+        info.umax_held, info.free_rate = float(diag[D_UMAX_HELD]), float(diag[D_FREE_RATE])
+        if self.p.speed_limit > 0 and diag[D_FAST]:
+            info.fast, info.fast_id = int(diag[D_FAST]), int(diag[D_FAST_AT])
+            info.fast_speed = float(diag[D_FAST_SPEED])
+        return info
+
+    def set_reference_sum(self, value: float = None) -> None:
+        """The kernel sum the volume correction keeps (``Fields.prm.n_ref``): ``value``, or the
+        mean over interior fluid now, at the first step.  Not the lattice n0: wall particles
+        sit dx/2 from the first fluid row, so a resting cloud already sums to more than n0 near
+        walls."""
+        f = self.k.f
+        if value is None:
+            n = f.n[None]
+            kind = f.state.kind.to_numpy()[:n]
+            interior = (kind == FLUID) & (f.surface.to_numpy()[:n] == 0)
+            value = float(f.nsum.to_numpy()[:n][interior].mean())
+            self.log(f"volume correction: reference kernel sum {value:.6g} "
+                     f"({value / self.p.n0:.4f} n0)")
+        self.n_ref = value
+        f.prm.n_ref[None] = value

@@ -1,0 +1,186 @@
+"""Free-surface detection (Eqs. 28-29) and the wet/dry state of wall particles.
+
+n_i = sum_j w(|r_i - r_j| / h0) over all neighbours (fluid, wall and dummy, the particle
+itself included).  The paper's test n_i < beta n0 alone flags interior particles once the
+cloud is disordered (docs/method.md §4), so a particle is free surface when
+
+    n_i < sparse n0                                     (clearly thin: sheets, drops), or
+    n_i < beta n0  and  |sum_j w_ij (r_j - r_i)| / (h0 sum_j w_ij) > asymmetry,   or
+    that asymmetry > strong_asymmetry whatever n_i (a film one particle thick on a wall has
+    n_i = 0.97 n0 -- the wall and its dummies fill it -- and asymmetry 0.12; interior
+    particles stay below 0.035 on a lattice, 0.062 at 30 % jitter), or
+    (fluid only) the cone of half-angle ``cone_angle`` around -m, m = sum_j w_ij (r_j - r_i),
+    holds no counted neighbour within h0: the particle faces empty space (a film on a wall).
+    Options test the cone away from the fluid neighbours alone too (``cone_directions``), and
+    let droplets (fluid with n_j < cone_spray n0) leave it open (``cone_spray``).
+
+A wall particle that fails the same test, or that has fewer than ``min_wet`` fluid
+neighbours, is dry: it drops out of the PPE and of every stencil (docs/method.md §3).
+"""
+import taichi as ti
+
+from ..constants import DUMMY, FLUID, WALL
+from .fields import Fields
+from .rigid import to_box_frame
+from .weights import weight_terms
+
+
+@ti.data_oriented
+class SurfaceDetector:
+    def __init__(self, fields: Fields):
+        self.f = fields
+        self.dim = fields.dim
+
+    @ti.func
+    def counts(self, i, j) -> ti.i32:
+        """Does j count in i's kernel sum?  Dry walls do not, nor the dummies behind them,
+        so a fluid particle sliding over a dry floor still sees its own free surface."""
+        ok = 1
+        kj = self.f.state[j].kind
+        if kj == WALL:
+            ok = self.f.active[j]
+        elif kj == DUMMY:
+            a = self.f.state[j].anchor
+            if a >= 0:
+                ok = self.f.active[self.f.index_of[a]]
+        return ok
+
+    @ti.func
+    def sums(self, i, use_state: ti.template()):
+        """Kernel sum n_i (Eq. 28), its gradient, the first moments m (all counted
+        neighbours) and mf (fluid only), the fluid-neighbour count, and the kernel-sum and
+        asymmetry tests of Eq. 29 (the cone tests come after, in ``_fluid_cones``)."""
+        h0 = self.f.prm[None].h0
+        s = 0.0
+        m = ti.Vector.zero(float, self.dim)
+        mf = ti.Vector.zero(float, self.dim)    # m over the fluid neighbours only
+        g = ti.Vector.zero(float, self.dim)
+        nfluid = 0
+        xi = self.f.state[i].x
+        for k in range(self.f.nnbr[i]):
+            j = self.f.nbr[i, k]
+            if ti.static(not use_state) or self.counts(i, j):
+                r = self.f.state[j].x - xi
+                w, wq, w2 = weight_terms(self.f.prm[None].weight, r.norm() / h0)
+                s += w
+                m += w * r
+                g += -wq * r / (h0 * h0)
+                if self.f.state[j].kind == FLUID and j != i:
+                    nfluid += 1
+                    mf += w * r
+        a = m.norm() / (h0 * ti.max(s, 1e-30))
+        n0 = self.f.prm[None].n0
+        surf = 0
+        if s < self.f.prm[None].sparse * n0 or (s < self.f.prm[None].beta * n0 and a > self.f.prm[None].asymmetry) \
+                or a > self.f.prm[None].strong:
+            surf = 1
+        return s, g, surf, nfluid, m, mf, a
+
+    @ti.func
+    def buried(self, i) -> ti.i32:
+        """Is wall particle i inside another solid (a floor point a moving piston has slid
+        over)?  Then it is no wall of the fluid: dry."""
+        x, own = self.f.state[i].x, self.f.state[i].body
+        tol = 0.05 * self.f.prm[None].h0
+        inside = 0
+        for b in range(1, self.f.n_obstacles[None] + 1):
+            if b != own:
+                y = to_box_frame(self.f, b, x)
+                q = ti.abs(y - 0.5 * (self.f.box_lo[b] + self.f.box_hi[b])) \
+                    - 0.5 * (self.f.box_hi[b] - self.f.box_lo[b])
+                if q.max() < -tol:
+                    inside = 1
+        return inside
+
+    @ti.func
+    def empty_lattice_cone(self, i) -> ti.i32:
+        """The empty-cone test around each of the 3^d - 1 lattice directions (axes and
+        diagonals): catches films whose -m is tilted by a nearby corner."""
+        surf = 0
+        for c in ti.static(range(3 ** self.dim)):
+            if ti.static(c != (3 ** self.dim - 1) // 2):
+                d = ti.Vector([float((c // 3 ** a) % 3 - 1) for a in ti.static(range(self.dim))])
+                if surf == 0:
+                    surf = self.empty_cone(i, d / d.norm())
+        return surf
+
+    @ti.func
+    def blocks(self, i, j) -> ti.i32:
+        """Does j close i's cone?  Any counted neighbour, except (with ``cone_spray``) a
+        droplet: fluid whose own kernel sum is below cone_spray n0.  One droplet thrown off a
+        jet would otherwise make the jet's outer particle interior (3D barrier, step 148)."""
+        ok = self.counts(i, j)
+        if ok and self.f.state[j].kind == FLUID:
+            if self.f.nsum[j] < self.f.prm[None].cone_spray * self.f.prm[None].n0:
+                ok = 0
+        return ok
+
+    @ti.func
+    def empty_cone(self, i, nrm) -> ti.i32:
+        """1 if no counted neighbour lies in the cone of half-angle acos(cone) around nrm
+        (the side away from the neighbours' centroid), within the support: the particle
+        faces empty space there, whatever its kernel sum (a film one particle thick on a
+        wall, whose kernel sum the wall and its dummies fill)."""
+        empty = 1
+        xi = self.f.state[i].x
+        h0 = self.f.prm[None].h0
+        for k in range(1, self.f.nnbr[i]):
+            j = self.f.nbr[i, k]
+            if self.blocks(i, j):
+                r = self.f.state[j].x - xi
+                d = r.norm()
+                if d < h0 and r.dot(nrm) > self.f.prm[None].cone * d:
+                    empty = 0
+        return empty
+
+    @ti.kernel
+    def _walls(self):
+        """Wet/dry walls: the surface test over all neighbours, and enough fluid nearby."""
+        for i in range(self.f.n[None]):
+            kind = self.f.state[i].kind
+            if kind == WALL:
+                s, g, surf, nfluid, m, mf, a = self.sums(i, False)
+                if nfluid < self.f.prm[None].min_wet or self.buried(i):
+                    surf = 1
+                self.f.surface[i] = surf
+                self.f.active[i] = 1 - surf
+                self.f.nsum[i] = s
+                self.f.grad_n[i] = g
+            elif kind != FLUID:      # dummies, escaped particles
+                self.f.surface[i] = 0
+                self.f.active[i] = 0
+
+    @ti.kernel
+    def _fluid(self):
+        """Fluid: kernel sum over fluid, wet walls and the dummies behind wet walls."""
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                s, g, surf, nfluid, m, mf, a = self.sums(i, True)
+                self.f.surface[i] = surf
+                self.f.active[i] = 1
+                self.f.nsum[i] = s
+                self.f.grad_n[i] = g
+
+    @ti.kernel
+    def _fluid_cones(self):
+        """The empty-cone tests of the fluid that passed Eq. 29's (after every n_j is known,
+        so that a droplet can be told from the water)."""
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID and self.f.surface[i] == 0:
+                s, g, surf, nfluid, m, mf, a = self.sums(i, True)
+                if a > 1e-3:
+                    surf = self.empty_cone(i, -m / m.norm())
+                if surf == 0 and self.f.prm[None].cone_all:
+                    surf = self.empty_lattice_cone(i)
+                # a particle on top of fluid between walls (the front at a barrier, in a
+                # corner): the walls tilt -m sideways, the fluid alone points to the gap
+                if surf == 0 and self.f.prm[None].cone_fluid and mf.norm() > 1e-3 * self.f.prm[None].h0 * s:
+                    surf = self.empty_cone(i, -mf / mf.norm())
+                self.f.surface[i] = surf
+
+    def detect(self, cones: bool):
+        """Wet/dry walls, then fluid (Eqs. 28-29), then, with ``cones``, the empty-cone tests."""
+        self._walls()
+        self._fluid()
+        if cones:
+            self._fluid_cones()
