@@ -579,12 +579,21 @@ def test_endless_file_is_not_read_to_the_end():
     "=1", ".=1", "a..b=1", "fluid_blocks.0.lower=[1, 2]", "name.x.y=1", "discretisation=5",
     "discretisation.dx=" + "[" * 5000, "discretisation.dx=" + "9" * 5000,
     "discretisation.dx=!!python/object/apply:os.getcwd []", "zzz=" + "x" * 10_000,
-    "discretisation.dx=.nan", "discretisation.dx=1e400", "time=~",
+    "discretisation.dx=.nan", "discretisation.dx=1e400",
     "output.resolution=[1e300, 1]", "x" * 10_000 + "=1",
 ], ids=lambda o: o[:40])
 def test_hostile_overrides(override):
     e = check_outcome(lambda: load_scene(BASE_FILE, [override]), str(BASE_FILE), override[:40])
-    assert isinstance(e, SceneError) or override == "time=~"
+    assert isinstance(e, SceneError)
+
+
+def test_a_null_section_override_means_its_defaults():
+    """``time=~`` is not an error: a section set to null takes its defaults, so the file's
+    ``time: {end: 2.0}`` gives way to the default end time."""
+    from taichi_fpm.scene.schema import Time
+    s = check_outcome(lambda: load_scene(BASE_FILE, ["time=~"]), str(BASE_FILE), "time=~")
+    assert load_scene(BASE_FILE).time.end == 2.0
+    assert s.time == Time() and s.time.end == 1.0
 
 
 # ----------------------------------------------------------------------------- memory

@@ -77,9 +77,18 @@ CASES = {
 }
 
 
+# Fluid lattice points within half a spacing of an obstacle, counted by hand (dx = 0.05):
+# floor obstacle x 0.4-0.6, y < 0.2: 4 columns (x = 0.425 ... 0.575) x 4 rows (y = 0.026 ...
+# 0.180, the block's spacing 0.0514); floating x 0.3-0.5, y 0.1-0.2: 4 columns x 3 rows (the
+# row at y = 0.077 lies 0.023 below it, less than half a spacing); 3D barrier x 0.15-0.25,
+# full width, z < 0.1: 2 columns x 6 x 3 rows (z = 0.0225, 0.0675, 0.1125; spacing 0.045).
+REMOVED = {"2d_floor_obstacle": 16, "2d_floating_obstacle": 12, "3d_barrier": 36}
+
+
 @pytest.fixture(scope="module", params=sorted(CASES))
 def case(request):
     s = CASES[request.param]()
+    s.name = request.param
     return s, build_particles(s), Geometry(s)
 
 
@@ -94,7 +103,7 @@ def test_order_and_counts(case):
     # fluid = lattice count of the blocks minus what lies in obstacles
     total = sum(lattice_count(b.lower, b.upper, s.discretisation.dx) for b in s.fluid_blocks)
     assert p.count(FLUID) == total - p.removed_in_obstacles
-    assert p.removed_in_obstacles >= 0
+    assert p.removed_in_obstacles == REMOVED.get(s.name, 0)
 
 
 def test_fluid_count_no_obstacle():
