@@ -18,7 +18,12 @@ from taichi_fpm import cli
 from taichi_fpm.solver import checkpoint
 from taichi_fpm.runs.probe_log import read_probes
 
-meshio = pytest.importorskip("meshio")
+
+
+@pytest.fixture
+def meshio():
+    """Only the tests that read VTK files back need meshio (the test extra installs it)."""
+    return pytest.importorskip("meshio")
 
 ROOT = Path(__file__).resolve().parents[1]
 DAM = str(ROOT / "scenes" / "dam_break_2d.yaml")
@@ -93,7 +98,7 @@ def test_two_runs_write_identical_outputs(runs):
     same_outputs(a, c)
 
 
-def test_vtk_frames_open_and_match_the_npz_frames(runs):
+def test_vtk_frames_open_and_match_the_npz_frames(runs, meshio):
     a = runs[0]
     pvd = (a / "fields.pvd").read_text()
     names = [ln.split('file="')[1].split('"')[0] for ln in pvd.splitlines() if "DataSet" in ln]
@@ -111,7 +116,7 @@ def test_vtk_frames_open_and_match_the_npz_frames(runs):
             assert np.array_equal(m.point_data["id"], z["id"])
 
 
-def test_a_written_frame_is_the_solver_state(tmp_path):
+def test_a_written_frame_is_the_solver_state(tmp_path, meshio):
     from taichi_fpm.runs.outputs import field_arrays, vtk_point_data
     from taichi_fpm.scene import load_scene
     from taichi_fpm.solver.simulation import Simulation
@@ -165,6 +170,34 @@ def test_resume_refuses_another_scene_or_no_checkpoint(runs, tmp_path, capsys):
     assert rc == 2 and "discretisation.dx: 0.0146 -> 0.02" in capsys.readouterr().err
     assert run("--resume", tmp_path) == 2
     assert "no checkpoint there" in capsys.readouterr().err
+
+
+def folder_digest(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("where", ["middle", "end"])
+def test_a_damaged_checkpoint_is_refused_in_one_line_and_nothing_changes(runs, tmp_path, capsys,
+                                                                          where):
+    """100 bytes flipped in the middle of checkpoint.npz (a member's data: its CRC fails) or
+    at its end (the zip directory): --resume exits 2 with one line naming the file, and every
+    file of the run folder stays as it was."""
+    import shutil
+    b = tmp_path / "run"
+    shutil.copytree(runs[1], b)
+    ck = b / "checkpoint.npz"
+    data = bytearray(ck.read_bytes())
+    at = len(data) // 2 if where == "middle" else len(data) - 100
+    data[at:at + 100] = bytes(v ^ 0xFF for v in data[at:at + 100])
+    ck.write_bytes(bytes(data))
+    before = folder_digest(b)
+    capsys.readouterr()
+    assert run("--end-time", 0.05, "--resume", b) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(ck) in err[0] and ("damaged" in err[0] or
+                                                  "not a readable" in err[0]), err
+    assert folder_digest(b) == before
 
 
 def test_a_checkpoint_older_than_a_key_reads_it_as_its_default():

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -56,9 +58,15 @@ def load(path) -> dict:
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            data = {k: z[k] for k in STATE_KEYS}
-    except (OSError, KeyError, ValueError) as e:
+            data = {k: z[k] for k in STATE_KEYS}   # reads every member: a CRC error shows now
+    except (zipfile.BadZipFile, zlib.error, EOFError) as e:
+        raise CheckpointError(f"{path}: the checkpoint is damaged ({e}); it cannot be resumed "
+                              f"from, and nothing was changed") from None
+    except (OSError, KeyError, ValueError, TypeError) as e:
         raise CheckpointError(f"{path}: not a readable taichi-fpm checkpoint ({e})") from None
+    if not isinstance(meta, dict) or len({len(data[k]) for k in STATE_KEYS}) != 1:
+        raise CheckpointError(f"{path}: the checkpoint is damaged (its arrays disagree in "
+                              f"length); it cannot be resumed from, and nothing was changed")
     if meta.get("format") != FORMAT:
         raise CheckpointError(f"{path}: checkpoint format {meta.get('format')} (this version "
                               f"reads {FORMAT})")
