@@ -1,5 +1,5 @@
 # 2D dam break with an obstacle 0.024 m wide and 0.048 m high mid-base (Koshizuka et al. 1995;
-# METHOD.md §5): the same tank and column as dam_break_2d.yaml.
+# docs/method.md §7.2): the same tank and column as dam_break_2d.yaml.
 name: dam_break_2d_obstacle
 dimension: 2
 container: {lower: [0.0, 0.0], upper: [0.584, 0.584], open_top: true}

@@ -1,4 +1,4 @@
-# Sloshing, model A (paper Sec. 3.3; METHOD.md Sec. 5): a 0.465 m x 0.30 m tank, water 0.249 m
+# Sloshing, model A (paper Sec. 3.3; docs/method.md §6, §7.5): a 0.465 m x 0.30 m tank, water 0.249 m
 # deep (83 %, first-mode period 0.80 s by linear theory), swayed as x(t) = A(t) sin(2 pi t/T),
 # A ramped from 0 to 0.05 m over the first two periods, T = 1.1 s.  The pressure at point O on
 # the left wall, 0.235 m above the floor, is probe p_0.  ~19,500 fluid particles.

@@ -81,7 +81,7 @@ def test_manufactured_poisson_converges(weight, mode):
 
 def test_inconsistent_pair_diffuse_spline4():
     """(diffuse, spline4) gives a PPE operator with eigenvalues of negative real part
-    (METHOD.md §7): BiCGSTAB fails or needs many times the iterations of a consistent pair.
+    (docs/method.md §2.4): BiCGSTAB fails or needs many times the iterations of a consistent pair.
     This is the test that catches a bad default pairing.
 
     Measured at dx = 0.05: 2576 iterations (rel L2 error 0.10) against 64 for (diffuse,

@@ -1,13 +1,14 @@
 """Projection solver regression: a coarse hydrostatic tank must stay at rest.
 
 The reference pressure is rho g (h_s - y) with h_s the initial level of the top particle row:
-that is where the method imposes p = 0 (METHOD.md §1 step 6).  Measured against the block top
+that is where the method imposes p = 0 (docs/method.md §1.6).  Measured against the block top
 instead, the error is dx / (2 H) by construction (2.5 % here), which says nothing about the
 solver.
 """
 import numpy as np
 import pytest
 
+from taichi_fpm.constants import FLUID
 from taichi_fpm.scene import load_scene
 from taichi_fpm.solver.simulation import Simulation, SimulationError
 
@@ -21,7 +22,7 @@ def tank():
                     ["discretisation.dx=0.02", "time.end=0.6", "container.upper=[0.4, 0.3]"])
     sim = Simulation(sc, log=lambda *a: None)
     s0 = sim.state()
-    fl0 = s0["kind"] == 0
+    fl0 = s0["kind"] == FLUID
     level0 = s0["x"][fl0, 1].max()
     infos = []
     while sim.t < sc.time.end - 1e-12:
@@ -40,7 +41,7 @@ def test_tank_stays_at_rest(tank):
 def test_tank_pressure_is_hydrostatic(tank):
     sim, level0, infos = tank
     s = sim.state()
-    fl = s["kind"] == 0
+    fl = s["kind"] == FLUID
     err = s["p"][fl] - RHO * G * (level0 - s["x"][fl, 1])
     rms = np.sqrt(np.mean(err ** 2)) / (RHO * G * level0)
     # issue bound 1 %; measured ~1e-6: the PPE tolerance (1e-6) sets the floor, bound 1e-4
@@ -50,7 +51,7 @@ def test_tank_pressure_is_hydrostatic(tank):
 def test_tank_surface_level_and_flags(tank):
     sim, level0, infos = tank
     s = sim.state()
-    fl = s["kind"] == 0
+    fl = s["kind"] == FLUID
     y = s["x"][fl, 1]
     assert abs(y.max() - level0) < 0.5 * sim.dx
     flagged = s["surface"][fl] == 1

@@ -1,4 +1,4 @@
-"""Validation data loaders and the dam-break / run-up error metrics (METHOD.md §6)."""
+"""Validation data loaders and the dam-break / run-up error metrics (docs/method.md §7.2, §7.4)."""
 import math
 
 import numpy as np

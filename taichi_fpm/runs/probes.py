@@ -7,7 +7,7 @@ Pure numpy (no Taichi, no scipy); the functions take host copies of the particle
 - ``mask`` (N,) bool, True for fluid particles (wall/dummy particles are never water);
 - ``dx``   the initial particle spacing, m.
 
-Definition of the body of water (docs/method.md §7, "a lone splashed droplet is not the front"):
+Definition of the body of water (docs/method.md §7.6, "a lone splashed droplet is not the front"):
 a fluid particle belongs to it when at least ``min_neighbours`` *other* fluid particles lie
 within ``radius * dx`` of it (defaults: 3 within 2 dx). On the initial lattice every particle,
 corners included, has >= 5 such neighbours (2D; >= 10 in 3D), a single-file jet of particles

@@ -189,8 +189,10 @@ class Solver:
     check_every: int = key(4, kind="int", positive=True,
                            doc="iterations between convergence checks (host reads)")
     volume_correction: float = key(0.0, kind="float", nonneg=True, maximum=1.0,
-                                   doc="density-invariance source in the PPE, c rho/dt^2 (n0 - "
-                                       "n_i)/n0 (METHOD.md §4; 0 = off): counters volume drift")
+                                   doc="density-invariance source in the PPE, c rho/dt^2 (n_ref "
+                                       "- n_i)/n_ref, n_ref the mean interior kernel sum at the "
+                                       "first step (docs/method.md §5.4; 0 = off): counters "
+                                       "volume drift")
     retries: int = key(3, kind="int", nonneg=True,
                        doc="a step whose pressure solve does not converge is redone with half "
                            "the dt, at most this many times; then the run stops")
@@ -303,7 +305,8 @@ class Scene:
     motions: list = key([], kind="list", item=Motion,
                         doc="prescribed rigid motions of the tank or of obstacles (paper §3.2-3.3)")
     free_surface: FreeSurface = key(FreeSurface, kind="section", doc="free-surface detection")
-    shifting: Shifting = key(Shifting, kind="section", doc="particle shifting (METHOD.md §4)")
+    shifting: Shifting = key(Shifting, kind="section",
+                             doc="particle shifting (docs/method.md §1.10, §5.1)")
     time: Time = key(Time, kind="section", doc="time stepping")
     solver: Solver = key(Solver, kind="section", doc="pressure solve")
     output: Output = key(Output, kind="section", doc="what a run writes")

@@ -1,4 +1,4 @@
-"""The projection, Eq. 5: the velocity correction by the new pressure (docs/method.md §1.7)."""
+"""The projection, Eq. 5: the velocity correction by the new pressure (docs/method.md §1.8)."""
 import taichi as ti
 
 from ..constants import D_NAN, D_NAN_AT, D_UMAX, FLUID, ROW_NONE, WALL

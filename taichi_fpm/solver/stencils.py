@@ -15,10 +15,11 @@ Two derivative modes:
       c_lap_j  = w_j m.b_j + sum_a w'_ja q_a.b_j + (Lap w)_j g0.b_j         (Eq. 27, traced)
   Only matrix-vector products with S' and S'' are needed, one pass over the neighbours each.
 
-Both reproduce every quadratic exactly.  Fallbacks (docs/method.md §2): a neighbourhood whose moment
-matrix has a tiny Cholesky pivot (relative to its diagonal) or fewer points than basis terms is
-fitted with the linear basis (first derivatives only, no Laplacian: STENCIL_LINEAR); fewer than
-dim + 1 usable points, or a failed linear fit, gives STENCIL_NONE (no derivatives at all).
+Both reproduce every quadratic exactly.  Fallbacks (docs/method.md §2.5): a neighbourhood whose
+moment matrix has a tiny Cholesky pivot (relative to its diagonal), or fewer usable points than
+``discretisation.quadratic_margin`` times the basis terms, is fitted with the linear basis (first
+derivatives only, no Laplacian: STENCIL_LINEAR); fewer than dim + 1 usable points, or a failed
+linear fit, gives STENCIL_NONE (no derivatives at all).
 """
 import taichi as ti
 
