@@ -89,7 +89,7 @@ class Outputs:
         self.steps_f.flush()
         return {"next_k": self.next_k, "next_p": self.next_p, "n_frames": self.n_frames,
                 "n_fields": self.n_fields, "stills_written": self.stills_written,
-                "stills": self.stills,        # unread since 0a4631d; older versions need it
+                "stills": self.stills,        # read by older versions of the resume
                 "pvd": self.pvd.entries if self.pvd else None,
                 "sizes": {"steps.jsonl": self.steps_f.tell(),
                           "probes.csv": os.path.getsize(self.out / "probes.csv")}}

@@ -6,7 +6,7 @@ about the pivot p carried along by d (angular velocity ``body_w``, acceleration 
 3-vectors; in 2D only the z component).  A material point at x then moves with
     u = u_d + w x r,      a = a_d + al x r + w x (w x r),      r = x - c,
 the wall velocity and acceleration of Eqs. 8-9.  Bodies without rotation skip every term, so
-a translating solid gives the same bits as before rotation existed.
+a translating solid takes no rotation terms at all.
 """
 import taichi as ti
 

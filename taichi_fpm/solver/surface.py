@@ -108,7 +108,7 @@ class SurfaceDetector:
     def blocks(self, i, j) -> ti.i32:
         """Does j close i's cone?  Any counted neighbour, except (with ``cone_spray``) a
         droplet: fluid whose own kernel sum is below cone_spray n0.  One droplet thrown off a
-        jet would otherwise make the jet's outer particle interior (3D barrier, step 148)."""
+        jet would otherwise make the jet's outer particle interior (docs/method.md §4.4)."""
         ok = self.counts(i, j)
         if ok and self.f.state[j].kind == FLUID:
             if self.f.nsum[j] < self.f.prm[None].cone_spray * self.f.prm[None].n0:
