@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .constants import FLUID, KIND_NAMES, WALL
+from .constants import KIND_NAMES
 from .scene import SceneError, load_scene, scene_docs
 from .solver.backend import ARCHES, PRECISIONS
 
@@ -51,14 +51,10 @@ def _err(msg: str) -> None:
     print(f"taichi-fpm: {msg}", file=sys.stderr)
 
 
-def _stats(a):
-    if a.size == 0:
-        return "-"
-    return f"min {a.min()}, mean {a.mean():.1f}, max {a.max()}"
-
-
 # -- check --------------------------------------------------------------------------------------
 def cmd_check(args) -> int:
+    from .api import check
+    from .runs.runner import start_backend
     from .setup import build_particles
     scene = _load(args)
     P = build_particles(scene)
@@ -68,22 +64,9 @@ def cmd_check(args) -> int:
           + f" ({P.n} in all)")
     if P.removed_in_obstacles:
         print(f"  ({P.removed_in_obstacles} fluid particles seeded inside obstacles removed)")
-    from .runs.runner import start_backend
-    be = start_backend(args.arch, scene.precision)
-    print(be.describe())
-    from .solver import Simulation
-    sim = Simulation(scene, particles=P, log=print)
-    print(f"dx = {sim.dx:g} m, h0 = {sim.h0:g} m (support ratio "
-          f"{scene.discretisation.support_ratio:g}), n0 = {sim.n0:.6g}")
-    sim.stepper.find_neighbours()
-    n = sim.f.n[None]
-    nn = sim.f.nnbr.to_numpy()[:n]
-    kind = sim.f.state.kind.to_numpy()[:n]
-    print(f"neighbours per particle (within h0): fluid {_stats(nn[kind == FLUID])}; "
-          f"wall {_stats(nn[kind == WALL])}")
-    print(f"neighbour-list capacity: {sim.f.max_neighbours} per particle")
-    print(f"expected first dt: {sim.dt:.3e} s (dt_max {scene.time.dt_max:g} s); end time "
-          f"{scene.time.end:g} s")
+    print(start_backend(args.arch, scene.precision).describe())
+    for line in check(scene, particles=P).lines(scene):
+        print(line)
     print("ok")
     return 0
 
