@@ -13,7 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import taichi as ti
 
-from taichi_fpm.constants import DUMMY
+from taichi_fpm.constants import DUMMY, FLUID
 from taichi_fpm.setup import build_particles
 from taichi_fpm.solver.fields import Fields, load_state, read_state
 from taichi_fpm.solver.neighbours import CellList
@@ -98,7 +98,7 @@ def box_cloud(dim, dx, ratio, jitter=0.0, seed=0, upper=None, dummies=True, open
     sc = box_scene(dim, dx, ratio, upper=upper, open_top=open_top)
     p = build_particles(sc)
     x = p.x.copy()
-    fl = p.kind == 0
+    fl = p.kind == FLUID
     if jitter:
         rng = np.random.default_rng(seed)
         x[fl] += rng.uniform(-jitter, jitter, (int(fl.sum()), dim)) * dx

@@ -1,4 +1,5 @@
-"""Taichi starts once per test process (CPU, f64) with a project-local offline cache.
+"""Taichi starts once per test process (CPU, f64) with a project-local offline cache, and every
+simulation of a process shares the compiled kernels (``solver.pool``).
 
 The suite runs in parallel (pytest-xdist, `-n auto` in pyproject.toml): compiling kernels is
 single-threaded and takes most of its time. Each worker keeps its own cache folder, so no two
@@ -14,18 +15,23 @@ os.environ["TAICHI_FPM_CACHE"] = os.path.join(_cache, _worker or "main")
 if _worker:  # one kernel thread per worker: the workers already fill the cores
     os.environ.setdefault("TAICHI_FPM_THREADS", "1")
 
-from taichi_fpm.solver import backend  # noqa: E402
+from taichi_fpm.solver import backend, pool  # noqa: E402
 
 backend.init("cpu", "f64", announce=None)
+# Kernel sets big enough for every simulation a test builds (the largest: the paper-resolution
+# 2D dam break of test_cli, 8,452 particles and 22,192 cells; the coarse 3D barrier case,
+# 18,757 particles), so that a worker compiles each kernel once per dimension.
+pool.reserve(2, 20_000, 40_000)
+pool.reserve(3, 20_000, 20_000)
 
 
 # pytest-xdist (--dist loadscope) hands out whole modules in collection order, so a heavy
 # module collected last runs alone at the end while the other worker idles. Start the
 # heaviest ones first (longest-first scheduling). Measured from a cold cache with
-# `pytest --durations=0`, 2026-12-15: failures 194 s, outputs 154, solver_3d 107, cli 92,
-# moving_walls 90, solver 86; every other module is under 35 s.
-HEAVY_FIRST = ("test_failures", "test_outputs", "test_solver_3d", "test_cli",
-               "test_moving_walls", "test_solver")
+# `pytest --durations=0`, 2026-12-16 (kernel sets shared): solver_3d 70 s, api 34, failures 21,
+# mls 19, moving_walls 18, cli 16; every other module is under 10 s.
+HEAVY_FIRST = ("test_solver_3d", "test_api", "test_failures", "test_mls", "test_moving_walls",
+               "test_cli")
 
 
 def pytest_collection_modifyitems(items):

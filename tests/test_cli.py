@@ -1,4 +1,4 @@
-"""The command line and the run folder (taichi_fpm.cli, taichi_fpm.runner).
+"""The command line and the run folder (taichi_fpm.cli, taichi_fpm.runs).
 
 Taichi is started once by conftest.py (CPU, f64); the commands run in-process, except one
 subprocess test of ``python -m taichi_fpm.cli check``.  Runs use the hydrostatic tank at a coarse

@@ -8,10 +8,11 @@ on 2026-12-14: front RMS 0.156, height RMS 0.029, max speed 2.40 m/s.
 import numpy as np
 import pytest
 
+from taichi_fpm.cases.metrics import front_errors, height_errors
+from taichi_fpm.constants import FLUID
 from taichi_fpm.runs.probes import front_position, residual_height
 from taichi_fpm.scene import load_scene
 from taichi_fpm.solver.simulation import Simulation
-from taichi_fpm.cases.metrics import front_errors, height_errors
 
 L, G = 0.146, 9.81
 
@@ -24,7 +25,7 @@ def run():
 
     def probe():
         s = sim.state()
-        fl = s["kind"] == 0
+        fl = s["kind"] == FLUID
         t.append(sim.t)
         front.append(front_position(s["x"], fl, sim.dx))
         height.append(residual_height(s["x"], fl, sim.dx))

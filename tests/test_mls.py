@@ -1,4 +1,4 @@
-"""MLS stencils (mls.py): quadratic reproduction, fallbacks, convergence on jittered clouds.
+"""MLS stencils (solver/stencils.py): quadratic reproduction, fallbacks, convergence on jittered clouds.
 
 One Fields/CellList/Stencils set per dimension serves every cloud (tests/_core.py).
 """

@@ -1,4 +1,4 @@
-"""Moving walls (taichi_fpm.bodies, motion.py in the solver): a slowly rolled tank keeps its
+"""Moving walls (setup.bodies, motions/, solver.walls): a slowly rolled tank keeps its
 water level and hydrostatic, a slowly swayed tank carries its water along, and a coarse solitary wave from the piston paddle runs up the far wall.
 
 The run-up regression uses a 1.0 m tank (the wave meets the wall sooner than in the paper's

@@ -1,4 +1,4 @@
-"""Cell-list neighbour search (neighbours.py) against brute force; order, overflow, escape."""
+"""Cell-list neighbour search (solver/neighbours.py) against brute force; order, overflow, escape."""
 from __future__ import annotations
 
 import numpy as np

@@ -14,7 +14,7 @@ DX = 0.0027
 
 
 def lattice(lo, hi, dx=DX):
-    """Fluid lattice half a spacing in from the faces of the box [lo, hi] (as geometry.py)."""
+    """Fluid lattice half a spacing in from the faces of the box [lo, hi] (as setup/geometry.py)."""
     axes = [np.arange(a + dx / 2, b - dx / 4, dx) for a, b in zip(lo, hi)]
     g = np.meshgrid(*axes, indexing="ij")
     return np.stack([c.ravel() for c in g], axis=1)

@@ -1,4 +1,4 @@
-"""Tests of the headless 3D renderer (taichi_fpm.render3d); no solver, no display, no Taichi needed."""
+"""Tests of the headless 3D renderer (taichi_fpm.render.frame3d); no solver, no display, no Taichi needed."""
 
 import math
 import subprocess
