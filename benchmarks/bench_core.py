@@ -38,6 +38,8 @@ import time
 
 import numpy as np
 
+from taichi_fpm.constants import FLUID, ROW_DIRICHLET
+
 PI = math.pi
 
 
@@ -53,13 +55,13 @@ def scene_dict(dim, dx, weight, mode, support_ratio, open_top):
 
 def make_cloud(dim, dx, weight, mode, support_ratio, open_top, jitter, seed=0):
     """Scene cloud with the fluid particles jittered by a uniform +-jitter*dx."""
-    from taichi_fpm.geometry import build_particles
+    from taichi_fpm.setup import build_particles
     from taichi_fpm.scene import parse_scene
     sc = parse_scene(scene_dict(dim, dx, weight, mode, support_ratio, open_top))
     P = build_particles(sc)
     rng = np.random.default_rng(seed)
     x = P.x.copy()
-    fl = P.kind == 0
+    fl = P.kind == FLUID
     x[fl] += rng.uniform(-jitter, jitter, (int(fl.sum()), dim)) * dx
     return sc, x, P.kind, P.normal
 
@@ -79,29 +81,26 @@ class Core:
 
     def __init__(self, dim, capacity, max_neighbours, max_cells):
         import taichi as ti
-        from taichi_fpm.bicgstab import BiCGSTAB
-        from taichi_fpm.fields import Fields
-        from taichi_fpm.mls import Stencils
-        from taichi_fpm.neighbours import CellList
-        from taichi_fpm.ppe import PressureRows
+        from taichi_fpm.solver.pool import KernelSet
         self.ti = ti
         self.dim = dim
-        self.F = Fields(dim, capacity, max_neighbours)
-        self.cl = CellList(self.F, max_cells)
-        self.st = Stencils(self.F)
-        self.rows = PressureRows(self.F)
-        self.bi = BiCGSTAB(self.F)
+        k = KernelSet.create(dim, capacity, max_neighbours, max_cells)
+        self.F, self.cl, self.st, self.rows, self.bi = k.f, k.cells, k.stencils, k.rows, k.bicgstab
         self.u = ti.field(float, shape=capacity)
         self.g = ti.Vector.field(dim, float, shape=capacity)
         self.lap = ti.field(float, shape=capacity)
 
     def load(self, sc, x, kind, normal):
-        from taichi_fpm.fields import load_state
+        from taichi_fpm.constants import MODES, WEIGHTS
+        from taichi_fpm.solver.fields import load_state
+        from taichi_fpm.solver.weights import n_basis
         F = self.F
         load_state(F, x, kind, normal)
         F.active.fill(1)
         h0 = sc.h0
-        F.set_parameters(h0, sc.discretisation.weight, sc.discretisation.derivatives)
+        d = sc.discretisation
+        F.set_parameters(dict(h0=h0, weight=WEIGHTS[d.weight], mode=MODES[d.derivatives],
+                              pivot=1e-6, min_quadratic=n_basis(self.dim), wall_linear=0))
         self.cl.set_grid(x.min(0) - h0, x.max(0) + h0, h0)
         return h0
 
@@ -135,13 +134,15 @@ def exact(xs, dim):
 
 
 def convergence_case(core, dx, weight, mode, support_ratio):
-    from taichi_fpm.fields import STENCIL_QUADRATIC, read_state
+    from taichi_fpm.constants import STENCIL_QUADRATIC
+    from taichi_fpm.solver.fields import read_state
     dim = core.dim
     sc, x, kind, normal = make_cloud(dim, dx, weight, mode, support_ratio, open_top=False,
                                      jitter=0.2)
     h0 = core.load(sc, x, kind, normal)
     core.cl.update(h0)
-    counts = core.st.build()
+    core.st.build()
+    counts = core.st.status_counts()
     S = read_state(core.F)
     xs, k = S["x"], S["kind"]
     n = len(xs)
@@ -193,13 +194,15 @@ def plap(x):
 
 
 def poisson_case(core, dx, weight, mode, tol=1e-6, max_iterations=20000, repeats=3):
-    from taichi_fpm.fields import ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN, read_state
+    from taichi_fpm.constants import ROW_DIRICHLET, ROW_INTERIOR, ROW_NEUMANN
+    from taichi_fpm.solver.fields import read_state
     ti, F = core.ti, core.F
     sc, x, kind, normal = make_cloud(2, dx, weight, mode, 3.0, open_top=True, jitter=0.15)
     h0 = core.load(sc, x, kind, normal)
     core.cl.update(h0)                       # first call: from the scene's order
     _, t_nb = timed(lambda: core.cl.update(h0), repeats, ti.sync)   # cell-ordered cloud
-    counts, t_st = timed(core.st.build, repeats, ti.sync)
+    _, t_st = timed(core.st.build, repeats, ti.sync)
+    counts = core.st.status_counts()
     S = read_state(F)
     xs, k = S["x"], S["kind"]
     n = len(xs)
@@ -243,7 +246,7 @@ def warm_up(core):
     core.st.gradient(core.u, core.g)
     core.st.laplacian(core.u, core.lap)
     n = core.F.n[None]
-    core.F.row.from_numpy(core.pad(np.full(n, 2, np.int32)))   # Dirichlet rows: a trivial solve
+    core.F.row.from_numpy(core.pad(np.full(n, ROW_DIRICHLET, np.int32)))   # a trivial solve
     core.F.rhs.from_numpy(core.pad(np.ones(n)))
     core.rows.assemble()
     core.F.sol.fill(0)
@@ -255,7 +258,7 @@ def warm_up(core):
 def compile_probe(dim, precision):
     """Run in a subprocess: seconds for the first and second Stencils.build (full mode)."""
     t_start = time.perf_counter()
-    from taichi_fpm import backend
+    from taichi_fpm.solver import backend
     backend.init("cpu", precision, announce=None)
     t_init = time.perf_counter() - t_start
     import taichi as ti
@@ -315,7 +318,7 @@ def main():
     t_all = time.perf_counter()
 
     import taichi as ti
-    from taichi_fpm import backend
+    from taichi_fpm.solver import backend
     be = backend.init("cpu", args.precision, announce=None)
     print("taichi-fpm core benchmarks")
     print(f"date      {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}")

@@ -24,10 +24,10 @@ def main():
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--set", action="append", default=[])
     a = ap.parse_args()
-    from taichi_fpm import backend
+    from taichi_fpm.solver import backend
     b = backend.init(a.arch, "f64", announce=None)
     from taichi_fpm.scene import load_scene
-    from taichi_fpm.simulation import Simulation
+    from taichi_fpm.solver import Simulation
     path = a.scene if a.scene.endswith((".yaml", ".yml")) else \
         os.path.join(ROOT, "scenes", a.scene + ".yaml")
     sc = load_scene(path, a.set)

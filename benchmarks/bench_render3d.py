@@ -1,4 +1,4 @@
-"""Benchmark of taichi_fpm.render3d.Frame3D.draw: seconds per frame at 1280x720.
+"""Benchmark of taichi_fpm.render.Frame3D.draw: seconds per frame at 1280x720.
 
 Run:  python benchmarks/bench_render3d.py [--frames 5] [--sizes 40000,1000000]
                                           [--png /tmp/render3d_example.png]
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from taichi_fpm.render3d import Camera, Frame3D, VideoWriter, save_png
+from taichi_fpm.render import Camera, Frame3D, VideoWriter, save_png
 
 L = 0.146
 TANK = ((0.0, 0.0, 0.0), (4 * L, L, 3 * L))
