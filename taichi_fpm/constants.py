@@ -18,6 +18,10 @@ GAUSS_ALPHA = 6.25                                       # w = exp(-GAUSS_ALPHA 
 # -- pressure-equation row types (docs/method.md §1.6) ---------------------------------------------
 ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN, ROW_EXTRAPOLATED = 0, 1, 2, 3, 4
 
+# -- the multigrid preconditioner of the pressure solve (docs/method.md §1.7) --------------------------
+MG_LEVELS = 12               # cell levels at most (a 4096^3 grid)
+MG_COARSEST = 64             # cells of the coarsest grid, solved by a dense LU
+
 # -- slots of the per-step diagnostics field (Fields.diag) ------------------------------------------
 (D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, D_DRY, D_NAN,
  D_NAN_AT, D_SHIFT_MAX, D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED, D_UMAX_HELD,

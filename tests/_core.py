@@ -26,13 +26,13 @@ CAPACITY = {2: (20000, 64, 200000), 3: (12000, 170, 200000)}
 
 @functools.lru_cache(maxsize=None)
 def core(dim: int) -> SimpleNamespace:
-    from taichi_fpm.solver.ppe import BiCGSTAB, PressureRows
+    from taichi_fpm.solver.ppe import BiCGSTAB, CellMultigrid, PressureRows
     from taichi_fpm.solver.stencils import Stencils
     cap, nmax, cells = CAPACITY[dim]
-    f = Fields(dim, cap, nmax)
-    c = SimpleNamespace(dim=dim, f=f, cl=CellList(f, cells), st=Stencils(f))
+    f = Fields(dim, cap, nmax, cells)
+    c = SimpleNamespace(dim=dim, f=f, cl=CellList(f), st=Stencils(f))
     # PPE and solver objects are only compiled when used (kernels compile on first call)
-    c.rows, c.bi = PressureRows(f), BiCGSTAB(f)
+    c.rows, c.bi, c.mg = PressureRows(f), BiCGSTAB(f), CellMultigrid(f)
     c.u = ti.field(float, cap)
     c.g = ti.Vector.field(dim, float, cap)
     c.s = ti.field(float, cap)

@@ -62,7 +62,7 @@ def test_deterministic_cell_sorted_order(dim):
     assert sorted(s1["id"]) == list(range(len(x)))
     # cell ids recomputed from the positions are non-decreasing in the new order
     cell = np.floor((s1["x"] - c.cl.lo) / h).astype(int)
-    gn = c.cl.grid_n.to_numpy()
+    gn = c.f.grid_n.to_numpy()
     lin = cell[:, dim - 1]
     for a in range(dim - 2, -1, -1):
         lin = lin * gn[a] + cell[:, a]
@@ -99,7 +99,7 @@ def test_fluid_outside_grid_is_kept_as_escaped(dim):
     v = np.ones((300, dim))
     load_state(c.f, x, np.zeros(300, np.int32), v=v)
     c.cl.set_grid(np.zeros(dim), np.ones(dim), 0.1)
-    assert c.cl.update(0.1) == 1 and c.cl.escaped_at[None] == 17
+    assert c.cl.update(0.1) == 1 and c.f.escaped_at[None] == 17
     st = read_state(c.f)
     k = int(np.flatnonzero(st["id"] == 17)[0])
     # kept where it left, frozen, never in anyone's neighbour list (itself included)

@@ -29,7 +29,7 @@ def lap(x):
     return -2 * np.pi ** 2 * np.sin(np.pi * x[:, 0]) * np.cos(np.pi * x[:, 1])
 
 
-def solve(weight, mode, dx, max_iterations=5000, tol=1e-10):
+def solve(weight, mode, dx, max_iterations=5000, tol=1e-10, multigrid=False, check_every=4):
     c = core(2)
     f = c.f
     sc, x, kind, normal = box_cloud(2, dx, 3.0, jitter=0.15, seed=0, open_top=True)
@@ -51,7 +51,9 @@ def solve(weight, mode, dx, max_iterations=5000, tol=1e-10):
     set_values(f.rhs, rhs, f.capacity)
     f.sol.fill(0.0)
     c.rows.assemble()
-    r = c.bi.solve(tol, max_iterations)
+    if multigrid:
+        c.mg.setup()
+    r = c.bi.solve(tol, max_iterations, check_every, precond=c.mg if multigrid else None)
     p = f.sol.to_numpy()[:n]
     m = k != DUMMY
     err = math.sqrt(np.mean((p[m] - pex(xs[m])) ** 2) / np.mean(pex(xs[m]) ** 2))
@@ -77,6 +79,57 @@ def test_manufactured_poisson_converges(weight, mode):
     # the jitter and the nondeterministic iterate (parallel reductions).
     assert order.min() >= 1.5, order
     assert errs[-1] < 2e-3
+
+
+@pytest.mark.parametrize("weight,mode", [("gaussian", "diffuse"), ("spline4", "full")])
+def test_the_multigrid_preconditioner_needs_few_iterations_at_every_resolution(weight, mode):
+    """The cell-grid V-cycle (ppe/multigrid.py) solves the same discrete system: to 1e-10 the
+    same solution as the plain solve, far below the discretisation error; to the runs'
+    tolerance 1e-6 in a number of iterations that does not grow with resolution (at most 1.5x
+    per halving of dx, the speed issue's bound).  Here every wall row is a Neumann row, the
+    harder case (l1-Jacobi there, ppe/multigrid.py): measured 12/15/11 (gaussian, diffuse) and
+    18/22/15 (spline4, full) iterations at dx 0.05/0.025/0.0125, against 64/108/204 and
+    84/172/284 plain to 1e-10.  Bound 24: the largest measured plus two, so that a regression
+    of the cycle shows (the runs' extrapolated walls are held to the issue's 15 in
+    test_solver.py)."""
+    its = []
+    for dx in DX:
+        plain, err_plain, _, n = solve(weight, mode, dx)
+        mg, err_mg, _, _ = solve(weight, mode, dx, multigrid=True)
+        run, _, _, _ = solve(weight, mode, dx, multigrid=True, tol=1e-6, check_every=1)
+        print(f"\n{mode}/{weight} dx={dx}: plain {plain.describe()}; multigrid {mg.describe()}; "
+              f"to 1e-6 {run.iterations}")
+        assert mg.converged and mg.restarts == 0 and run.converged, mg.describe()
+        # errors 1e-2 to 7e-4: the two solves' differ by 1e-10 relative residuals at most
+        assert abs(err_mg - err_plain) < 1e-3 * err_plain, (err_mg, err_plain)
+        its.append(run.iterations)
+    assert max(its) <= 24, its
+    assert all(b <= 1.5 * a for a, b in zip(its, its[1:])), its
+
+
+def test_the_multigrid_preconditioner_is_a_fixed_linear_operator():
+    """BiCGSTAB needs M^-1 linear and the same at every application: M(a r1 + r2) =
+    a M r1 + M r2 to rounding, and applying it twice gives the same bits; the identity on
+    rows outside the system (Dirichlet, dummies)."""
+    c = core(2)
+    solve("gaussian", "diffuse", 0.05)        # a system in the fields
+    c.mg.setup()
+    f, n = c.f, c.f.n[None]
+    rng = np.random.default_rng(3)
+    r1, r2 = rng.standard_normal(n), rng.standard_normal(n)
+
+    def apply(r):
+        set_values(c.u, r, f.capacity)
+        c.mg.apply(c.u, c.s)
+        return c.s.to_numpy()[:n].copy()
+
+    m1, m2, m12 = apply(r1), apply(r2), apply(2.5 * r1 + r2)
+    assert np.allclose(m12, 2.5 * m1 + m2, rtol=0, atol=1e-12 * np.abs(m12).max())
+    assert np.array_equal(apply(r1), m1)
+    row = f.row.to_numpy()[:n]
+    outside = (row == ROW_DIRICHLET) | (row == ROW_NONE)
+    assert outside.any() and np.array_equal(m1[outside], r1[outside])
+    assert not np.allclose(m1[~outside], r1[~outside])
 
 
 def test_inconsistent_pair_diffuse_spline4():

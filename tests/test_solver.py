@@ -83,3 +83,20 @@ def test_two_runs_are_bitwise_identical():
     a, b = run(), run()
     for u, v in zip(a, b):
         assert np.array_equal(u, v)
+
+
+def test_the_multigrid_preconditioned_solve_needs_few_iterations(tank):
+    """The first solve is cold (p = 0 at t = 0, hydrostatics in one solve).  In the scene's
+    tank (dx = 1 cm, 800 fluid) it took 112 plain BiCGSTAB iterations and takes 8 with the
+    cell-grid multigrid, the default (measured 2026-12-16); the speed issue's bound is 15.
+    Later solves start from p^n and need a few."""
+    sim, level0, infos = tank
+    assert sim.scene.solver.preconditioner == "multigrid"
+    assert max(i.ppe.iterations for i in infos) <= 15
+    first = {}
+    for pre in ("multigrid", "jacobi"):
+        sc = load_scene("scenes/hydrostatic_tank.yaml", [f"solver.preconditioner={pre}",
+                                                          "solver.check_every=1"])
+        first[pre] = Simulation(sc, log=lambda *a: None).step().ppe
+    assert first["multigrid"].converged and first["multigrid"].iterations <= 15, first
+    assert first["jacobi"].iterations > 5 * first["multigrid"].iterations, first

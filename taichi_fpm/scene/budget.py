@@ -59,34 +59,45 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     ======================  ===========================  ================================
     state sorted backup     3 x ((3d + 1) F + 4 I)       3 x (56 + 16) = 216
       (Particle: x v normal p, kind id anchor body)
-    index_of nnbr active    9 I                          36
+    index_of nnbr active    10 I                         40
     stencil n_usable row
     surface; cell_id perm
-      (neighbours.py)
+    (neighbours.py) mg_cell
     nbr                     K I                          216
     c_grad, c_lap, c_row    (d + 2) K F                  1728
     mls_L g0 H m            (nb^2 + 2 nb + d nb) F       (36 + 12 + 12) x 8 = 480
-    rhs sol, 6 Krylov       8 F                          64
+    rhs sol, 9 Krylov       12 F                         96
+      (3 for the multigrid),
+      mg_w
     u_tilde grad_n dr dv    (4 d + 1) F                  72
       nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 2812 bytes; 3D f64 at ratio 3 (K = 189): 10008 bytes.  Plus, per
+    2D f64 at ratio 3: 2848 bytes; 3D f64 at ratio 3 (K = 189): 10044 bytes.  Plus, per
     particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`.
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
-    return (3 * struct + 9 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
-            + 8 * F + (4 * d + 1) * F)
+    return (3 * struct + 10 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
+            + 12 * F + (4 * d + 1) * F)
+
+
+def bytes_per_cell(dim: int, precision: str = "f64") -> int:
+    """Bytes per cell of the grid: the cell list's count, start and cursor (3 I), and the
+    multigrid's levels (at most twice the cells of the grid: a 3^d stencil, right side, two
+    unknowns and an inverse diagonal per cell)."""
+    F = 8 if precision == "f64" else 4
+    return 3 * 4 + 2 * (3 ** dim + 4) * F
 
 
 def estimate_memory(s: Scene, particles: int | None = None) -> int:
     """Bytes the fields of a run of ``s`` will take, from the particle estimate.
 
     Per-particle fields (:func:`bytes_per_particle`) times the particle estimate, plus the
-    block partial sums (4 f64 per 64 particles) and the cell list (3 i32 per cell over the
-    container, its dummy layers and, for an open top, three heights of headroom).
+    block partial sums (4 f64 per 64 particles) and the per-cell fields
+    (:func:`bytes_per_cell`) over the container, its dummy layers and, for an open top, three
+    heights of headroom.
     """
     d = s.discretisation
     n = estimate_particles(s) if particles is None else particles
@@ -100,7 +111,7 @@ def estimate_memory(s: Scene, particles: int | None = None) -> int:
                                             i == s.dimension - 1 else 0.0)
         q = (hi - lo) / h0
         cells *= (int(q) if math.isfinite(q) else 10**308) + 1
-    return total + 3 * 4 * (cells + 1)
+    return total + bytes_per_cell(s.dimension, s.precision) * (cells + 1)
 
 
 def available_memory() -> int | None:

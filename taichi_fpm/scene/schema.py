@@ -188,6 +188,10 @@ class Solver:
                                doc="set negative pressures to zero before the projection")
     check_every: int = key(4, kind="int", positive=True,
                            doc="iterations between convergence checks (host reads)")
+    preconditioner: str = key("multigrid", kind="str", choices=("multigrid", "jacobi"),
+                              doc="BiCGSTAB's preconditioner: multigrid = a V-cycle on the cell "
+                                  "grid (iterations nearly independent of dx); jacobi = the row "
+                                  "scaling alone (docs/method.md §1.7)")
     volume_correction: float = key(0.0, kind="float", nonneg=True, maximum=1.0,
                                    doc="density-invariance source in the PPE, c rho/dt^2 (n_ref "
                                        "- n_i)/n_ref, n_ref the mean interior kernel sum at the "

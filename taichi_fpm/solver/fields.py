@@ -7,7 +7,7 @@ dimension (:mod:`.pool` hands them out).  No field is scratch space for another 
 import numpy as np
 import taichi as ti
 
-from ..constants import FLUID, MAX_OBSTACLES, N_DIAG
+from ..constants import FLUID, MAX_OBSTACLES, MG_COARSEST, MG_LEVELS, N_DIAG
 from . import backend
 
 
@@ -31,7 +31,7 @@ def parameter_struct(dim: int):
 class Fields:
     """Particle state, neighbour lists, stencils and solver vectors."""
 
-    def __init__(self, dim: int, capacity: int, max_neighbours: int):
+    def __init__(self, dim: int, capacity: int, max_neighbours: int, max_cells: int):
         self.dim, self.capacity, self.max_neighbours = dim, capacity, max_neighbours
         vec = ti.types.vector(dim, float)
         self.vec = vec
@@ -55,6 +55,23 @@ class Fields:
         self.overflow = ti.field(ti.i32, shape=())      # largest count that did not fit
         self.overflow_at = ti.field(ti.i32, shape=())   # a particle whose list overflowed
 
+        # Cell list (neighbours.py): cells as wide as the support; the particles sorted by cell,
+        # so the particles of cell c are start[c] .. start[c + 1] - 1
+        self.max_cells = max_cells
+        self.grid_lo = ti.Vector.field(dim, float, shape=())
+        self.grid_n = ti.Vector.field(dim, ti.i32, shape=())
+        self.cell_size = ti.field(float, shape=())
+        self.cell_count = ti.field(ti.i32, shape=max_cells)
+        self.cell_start = ti.field(ti.i32, shape=max_cells + 1)
+        self.cell_cursor = ti.field(ti.i32, shape=max_cells)
+        self.cell_id = ti.field(ti.i32, shape=capacity)
+        self.perm = ti.field(ti.i32, shape=capacity)
+        self.escaped = ti.field(ti.i32, shape=())      # fluid that left the grid this update
+        self.escaped_at = ti.field(ti.i32, shape=())   # one of them (id)
+        self.lost = ti.field(ti.i32, shape=())         # walls or dummies outside: a bug
+        self.nonfinite = ti.field(ti.i32, shape=())    # NaN/inf positions (the id in lost_at)
+        self.lost_at = ti.field(ti.i32, shape=())
+
         # Stencils: (D u)_i = sum_k c[i, k] u[nbr[i, k]]
         self.active = ti.field(ti.i32, shape=capacity)  # takes part in stencils and the PPE
         self.c_grad = ti.Vector.field(dim, float, shape=(capacity, max_neighbours))
@@ -73,7 +90,25 @@ class Fields:
         self.rhs = ti.field(float, shape=capacity)
         self.sol = ti.field(float, shape=capacity)
         self.kr = {name: ti.field(float, shape=capacity)
-                   for name in ("r", "r0", "p", "v", "s", "t")}
+                   for name in ("r", "r0", "p", "v", "s", "t", "ph", "sh", "w")}
+        # Multigrid preconditioner (ppe/multigrid.py): level 1 the cells of the cell list, each
+        # further level 2^d blocks of the cells of the last; each level's operator a 3^d-point
+        # stencil on its grid, all levels in one array (level l from mg_offset[l]); the
+        # coarsest grid (at most MG_COARSEST cells) is solved by a dense LU
+        cap = 2 * max_cells + MG_COARSEST
+        self.mg_A = ti.field(float, shape=(cap, 3 ** dim))
+        self.mg_b = ti.field(float, shape=cap)         # right sides (restricted residuals)
+        self.mg_x = ti.field(float, shape=cap)         # the level's correction, and the
+        self.mg_y = ti.field(float, shape=cap)         # second buffer of its Jacobi sweeps
+        self.mg_inv = ti.field(float, shape=cap)       # 1 / the diagonal (0: no live row)
+        self.mg_offset = ti.field(ti.i32, shape=MG_LEVELS + 2)
+        self.mg_n = ti.Vector.field(dim, ti.i32, shape=MG_LEVELS + 2)
+        self.mg_cell = ti.field(ti.i32, shape=capacity)   # level-1 cell of each particle
+        self.mg_w = ti.field(float, shape=capacity)       # its row's Jacobi weight
+        self.mg_box = ti.Vector.field(dim, ti.i32, shape=2)  # level 1: these grid cells
+        self.mg_lu = ti.field(float, shape=(MG_COARSEST, MG_COARSEST))
+        self.mg_piv = ti.field(ti.i32, shape=MG_COARSEST)
+
         acc = ti.f64 if _f64_ok() else float   # reductions accumulate in f64 where it exists
         self.scalars = ti.field(acc, shape=16)
         # per-block partial sums: reductions in a fixed order, so runs are reproducible

@@ -27,24 +27,9 @@ class NeighbourError(RuntimeError):
 
 @ti.data_oriented
 class CellList:
-    def __init__(self, fields: Fields, max_cells: int):
+    def __init__(self, fields: Fields):
         self.f = fields
-        dim = fields.dim
-        self.dim = dim
-        self.max_cells = max_cells
-        self.grid_lo = ti.Vector.field(dim, float, shape=())
-        self.grid_n = ti.Vector.field(dim, ti.i32, shape=())
-        self.cell_size = ti.field(float, shape=())
-        self.count = ti.field(ti.i32, shape=max_cells)
-        self.start = ti.field(ti.i32, shape=max_cells + 1)
-        self.cursor = ti.field(ti.i32, shape=max_cells)
-        self.cell_id = ti.field(ti.i32, shape=fields.capacity)
-        self.perm = ti.field(ti.i32, shape=fields.capacity)
-        self.escaped = ti.field(ti.i32, shape=())      # fluid that left the grid this update
-        self.escaped_at = ti.field(ti.i32, shape=())   # one of them (id)
-        self.lost = ti.field(ti.i32, shape=())         # walls or dummies outside: a bug
-        self.nonfinite = ti.field(ti.i32, shape=())    # NaN/inf positions (the id in lost_at)
-        self.lost_at = ti.field(ti.i32, shape=())
+        self.dim = fields.dim
         self.ncells = 0
 
     # -- grid -----------------------------------------------------------------------------
@@ -53,24 +38,24 @@ class CellList:
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         n = np.maximum(np.floor((hi - lo) / cell_size).astype(int) + 1, 1)
         total = int(np.prod(n))
-        if total > self.max_cells:
-            raise NeighbourError(f"grid of {total} cells exceeds the capacity {self.max_cells}")
-        self.grid_lo[None] = lo.tolist()
-        self.grid_n[None] = n.tolist()
-        self.cell_size[None] = cell_size
+        if total > self.f.max_cells:
+            raise NeighbourError(f"grid of {total} cells exceeds the capacity {self.f.max_cells}")
+        self.f.grid_lo[None] = lo.tolist()
+        self.f.grid_n[None] = n.tolist()
+        self.f.cell_size[None] = cell_size
         self.ncells = total
         self.lo, self.hi = lo, lo + n * cell_size
 
     @ti.func
     def cell_of(self, x):
-        c = ti.cast(ti.floor((x - self.grid_lo[None]) / self.cell_size[None]), ti.i32)
+        c = ti.cast(ti.floor((x - self.f.grid_lo[None]) / self.f.cell_size[None]), ti.i32)
         return c
 
     @ti.func
     def inside(self, c) -> ti.i32:
         ok = 1
         for a in ti.static(range(self.dim)):
-            if c[a] < 0 or c[a] >= self.grid_n[None][a]:
+            if c[a] < 0 or c[a] >= self.f.grid_n[None][a]:
                 ok = 0
         return ok
 
@@ -78,74 +63,74 @@ class CellList:
     def linear(self, c) -> ti.i32:
         idx = c[self.dim - 1]
         for a in ti.static(range(self.dim - 2, -1, -1)):
-            idx = idx * self.grid_n[None][a] + c[a]
+            idx = idx * self.f.grid_n[None][a] + c[a]
         return idx
 
     # -- counting sort ----------------------------------------------------------------------
     @ti.kernel
     def _count(self, ncells: ti.i32):
         for c in range(ncells):
-            self.count[c] = 0
-        self.escaped[None] = 0
-        self.lost[None] = 0
-        self.nonfinite[None] = 0
-        self.escaped_at[None] = 2147483647    # the smallest id is reported: reproducible logs
-        self.lost_at[None] = 2147483647
+            self.f.cell_count[c] = 0
+        self.f.escaped[None] = 0
+        self.f.lost[None] = 0
+        self.f.nonfinite[None] = 0
+        self.f.escaped_at[None] = 2147483647    # the smallest id is reported: reproducible logs
+        self.f.lost_at[None] = 2147483647
         for i in range(self.f.n[None]):
             x = self.f.state[i].x
             c = self.cell_of(x)
             if not (ti.abs(x).max() < 1e30):         # NaN or inf: an error, not an escape
-                ti.atomic_add(self.nonfinite[None], 1)
-                ti.atomic_min(self.lost_at[None], self.f.state[i].id)
+                ti.atomic_add(self.f.nonfinite[None], 1)
+                ti.atomic_min(self.f.lost_at[None], self.f.state[i].id)
                 c = ti.Vector.zero(ti.i32, self.dim)
             elif not self.inside(c):
                 kind = self.f.state[i].kind
                 if kind == FLUID:     # frozen where it left; counted by the simulation
-                    ti.atomic_add(self.escaped[None], 1)
-                    ti.atomic_min(self.escaped_at[None], self.f.state[i].id)
+                    ti.atomic_add(self.f.escaped[None], 1)
+                    ti.atomic_min(self.f.escaped_at[None], self.f.state[i].id)
                     self.f.state[i].kind = ESCAPED
                     self.f.state[i].v = ti.Vector.zero(float, self.dim)
                     self.f.state[i].p = 0.0
                 elif kind != ESCAPED:
-                    ti.atomic_add(self.lost[None], 1)
-                    ti.atomic_min(self.lost_at[None], self.f.state[i].id)
+                    ti.atomic_add(self.f.lost[None], 1)
+                    ti.atomic_min(self.f.lost_at[None], self.f.state[i].id)
                 for a in ti.static(range(self.dim)):  # park it at the edge so the sort completes
-                    c[a] = ti.min(ti.max(c[a], 0), self.grid_n[None][a] - 1)
+                    c[a] = ti.min(ti.max(c[a], 0), self.f.grid_n[None][a] - 1)
             lin = self.linear(c)
-            self.cell_id[i] = lin
-            ti.atomic_add(self.count[lin], 1)
+            self.f.cell_id[i] = lin
+            ti.atomic_add(self.f.cell_count[lin], 1)
 
     @ti.kernel
     def _scan(self, ncells: ti.i32):
         ti.loop_config(serialize=True)
-        self.start[0] = 0
+        self.f.cell_start[0] = 0
         for c in range(ncells):
-            self.start[c + 1] = self.start[c] + self.count[c]
-            self.cursor[c] = self.start[c]
+            self.f.cell_start[c + 1] = self.f.cell_start[c] + self.f.cell_count[c]
+            self.f.cell_cursor[c] = self.f.cell_start[c]
 
     @ti.kernel
     def _scatter(self):
         for i in range(self.f.n[None]):
-            slot = ti.atomic_add(self.cursor[self.cell_id[i]], 1)
-            self.perm[slot] = i
+            slot = ti.atomic_add(self.f.cell_cursor[self.f.cell_id[i]], 1)
+            self.f.perm[slot] = i
 
     @ti.kernel
     def _sort_cells(self, ncells: ti.i32):
         for c in range(ncells):  # insertion sort by particle id: cells hold a few particles
-            a, b = self.start[c], self.start[c + 1]
+            a, b = self.f.cell_start[c], self.f.cell_start[c + 1]
             for s in range(a + 1, b):
-                v = self.perm[s]
+                v = self.f.perm[s]
                 key = self.f.state[v].id
                 t = s - 1
-                while t >= a and self.f.state[self.perm[t]].id > key:
-                    self.perm[t + 1] = self.perm[t]
+                while t >= a and self.f.state[self.f.perm[t]].id > key:
+                    self.f.perm[t + 1] = self.f.perm[t]
                     t -= 1
-                self.perm[t + 1] = v
+                self.f.perm[t + 1] = v
 
     @ti.kernel
     def _reorder(self):
         for s in range(self.f.n[None]):
-            self.f.sorted[s] = self.f.state[self.perm[s]]
+            self.f.sorted[s] = self.f.state[self.f.perm[s]]
         for s in range(self.f.n[None]):
             self.f.state[s] = self.f.sorted[s]
             self.f.index_of[self.f.sorted[s].id] = s
@@ -167,7 +152,7 @@ class CellList:
                     c = ci + off
                     if self.inside(c):
                         lin = self.linear(c)
-                        for j in range(self.start[lin], self.start[lin + 1]):
+                        for j in range(self.f.cell_start[lin], self.f.cell_start[lin + 1]):
                             if j != i and self.f.state[j].kind != ESCAPED and \
                                     (self.f.state[j].x - xi).norm_sqr() < r2:
                                 if cnt < cap:
@@ -182,9 +167,9 @@ class CellList:
         """Sort particles into cells (reordering them) and build the neighbour lists.  Returns
         the number of fluid particles that left the grid in this update (now ESCAPED; their id
         in ``escaped_at``); a wall or dummy outside the grid is an error."""
-        if radius > self.cell_size[None] * (1 + 1e-12):
+        if radius > self.f.cell_size[None] * (1 + 1e-12):
             raise NeighbourError(f"support radius {radius} exceeds the cell size "
-                                 f"{self.cell_size[None]}")
+                                 f"{self.f.cell_size[None]}")
         nc = self.ncells
         self._count(nc)
         self._scan(nc)
@@ -193,14 +178,14 @@ class CellList:
             self._sort_cells(nc)
             self._reorder()     # counts and cell starts are unchanged by the reorder
         self._lists(radius)
-        escaped, lost, overflow = self.escaped[None], self.lost[None], self.f.overflow[None]
-        if self.nonfinite[None]:
-            raise NeighbourError(f"{self.nonfinite[None]} particle(s) have a non-finite position "
-                                 f"(e.g. particle id {self.lost_at[None]})")
+        escaped, lost, overflow = self.f.escaped[None], self.f.lost[None], self.f.overflow[None]
+        if self.f.nonfinite[None]:
+            raise NeighbourError(f"{self.f.nonfinite[None]} particle(s) have a non-finite position "
+                                 f"(e.g. particle id {self.f.lost_at[None]})")
         if lost:
             raise NeighbourError(f"{lost} wall or dummy particle(s) left the domain "
                                  f"{self.lo.round(6).tolist()}..{self.hi.round(6).tolist()} "
-                                 f"(e.g. particle id {self.lost_at[None]})")
+                                 f"(e.g. particle id {self.f.lost_at[None]})")
         if overflow:
             i = self.f.overflow_at[None]
             raise NeighbourError(
@@ -212,7 +197,7 @@ class CellList:
     def order_is_sorted(self) -> bool:
         """Are the particles in cell order? (recomputes the cell ids; for tests)"""
         self._count(self.ncells)
-        return bool(np.all(np.diff(self.cell_id.to_numpy()[:self.f.n[None]]) >= 0))
+        return bool(np.all(np.diff(self.f.cell_id.to_numpy()[:self.f.n[None]]) >= 0))
 
 
 def cells_for_box(lo, hi, cell_size: float) -> int:

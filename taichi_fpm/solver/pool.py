@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from .cloud import PointCloud
 from .fields import Fields
 from .neighbours import CellList
-from .ppe import BiCGSTAB, PressureRows
+from .ppe import BiCGSTAB, CellMultigrid, PressureRows
 from .projection import Projection
 from .stencils import Stencils
 from .surface import SurfaceDetector
@@ -36,20 +36,21 @@ class KernelSet:
     velocity: IntermediateVelocity
     rows: PressureRows
     bicgstab: BiCGSTAB
+    multigrid: CellMultigrid
     projection: Projection
     owner: object = field(default=None, repr=False)   # weakref to the simulation using it
 
     @classmethod
     def create(cls, dim: int, capacity: int, max_neighbours: int, max_cells: int) -> "KernelSet":
-        f = Fields(dim, capacity, max_neighbours)
-        return cls(f=f, cells=CellList(f, max_cells), stencils=Stencils(f),
-                   surface=SurfaceDetector(f), walls=Walls(f), cloud=PointCloud(f),
-                   velocity=IntermediateVelocity(f), rows=PressureRows(f), bicgstab=BiCGSTAB(f),
+        f = Fields(dim, capacity, max_neighbours, max_cells)
+        return cls(f=f, cells=CellList(f), stencils=Stencils(f), surface=SurfaceDetector(f),
+                   walls=Walls(f), cloud=PointCloud(f), velocity=IntermediateVelocity(f),
+                   rows=PressureRows(f), bicgstab=BiCGSTAB(f), multigrid=CellMultigrid(f),
                    projection=Projection(f))
 
     def fits(self, dim: int, capacity: int, max_neighbours: int, max_cells: int) -> bool:
         return (self.f.dim == dim and self.f.max_neighbours == max_neighbours
-                and self.f.capacity >= capacity and self.cells.max_cells >= max_cells)
+                and self.f.capacity >= capacity and self.f.max_cells >= max_cells)
 
     @property
     def free(self) -> bool:

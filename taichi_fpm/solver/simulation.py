@@ -196,10 +196,10 @@ class Simulation:
         try:
             res, escaped = self.stepper(self.t, dt)
         except RuntimeError as e:         # the neighbour search: NaN, lost walls, overflow
-            c, f = self.cells, self.f
-            culprit = ("nan" if c.nonfinite[None] else
+            f = self.f
+            culprit = ("nan" if f.nonfinite[None] else
                        [int(f.overflow_at[None])] if f.overflow[None] else
-                       [int(f.index_of[c.lost_at[None]])])
+                       [int(f.index_of[f.lost_at[None]])])
             self._fail(str(e), self.step_count + 1, self.t + dt, culprit)
         return self.stepper.info(self.step_count + 1, self.t + dt, dt, res), escaped
 
@@ -269,7 +269,7 @@ class Simulation:
         return "\n".join(lines), diagnostic
 
     def _report_escape(self, count: int, info: StepInfo):
-        pid = self.cells.escaped_at[None]
+        pid = self.f.escaped_at[None]
         k = int(self.f.index_of[pid])
         x = self.f.state[k].x.to_numpy()
         self.log(f"warning: step {info.step}, t = {info.t:.5f} s: {count} fluid particle(s) "

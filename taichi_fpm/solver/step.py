@@ -111,8 +111,11 @@ class TimeStep:
         self.k.rows.assemble()
 
     def solve_pressure(self) -> SolveResult:
-        s = self.solver
-        return self.k.bicgstab.solve(s.tolerance, s.max_iterations, s.check_every)
+        s, mg = self.solver, None
+        if s.preconditioner == "multigrid":
+            mg = self.k.multigrid
+            mg.setup()
+        return self.k.bicgstab.solve(s.tolerance, s.max_iterations, s.check_every, precond=mg)
 
     def project(self, dt: float) -> None:
         self.k.projection.project(dt)

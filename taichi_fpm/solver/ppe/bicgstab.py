@@ -1,14 +1,17 @@
-"""Matrix-free BiCGSTAB (van der Vorst 1992) over the stencil operator.
+"""Matrix-free BiCGSTAB (van der Vorst 1992) over the stencil operator, right-preconditioned.
 
 The operator is (A x)_i = sum_k c_row[i, k] x[nbr[i, k]]; a row with no neighbour list (dummy
-particles) is the identity.  The system is Jacobi-preconditioned by scaling each row (and its
-right side) by its diagonal once, before the solve (``PressureRows.assemble``), so the iteration
-itself is plain BiCGSTAB and the residual is that of the scaled system.
+particles) is the identity.  Each row and its right side are scaled by the row's diagonal once,
+before the solve (``PressureRows.assemble``), so the residual is that of the scaled system.
+With a preconditioner M (``multigrid.CellMultigrid``) the iteration solves A M^-1 y = b,
+x = M^-1 y: the residual it tests is still the true one of the scaled system.  Without one it
+is plain BiCGSTAB on the scaled system (Jacobi preconditioning).
 
 One iteration is five kernels (two operator applications, three vector updates, the dot
-products fused into them); the scalars (rho, alpha, omega, the dots) live in a field, and the
-host reads the residual only every ``check_every`` iterations.  Dot products are summed per
-block of rows and then in block order, so a solve gives the same bits on every run.
+products fused into them) and, preconditioned, two applications of M; the scalars (rho,
+alpha, omega, the dots) live in a field, and the host reads the residual only every
+``check_every`` iterations.  Dot products are summed per block of rows and then in block
+order, so a solve gives the same bits on every run.
 """
 import math
 from dataclasses import dataclass
@@ -39,8 +42,8 @@ class BiCGSTAB:
     def __init__(self, fields: Fields):
         self.f = fields
         k = fields.kr
-        self.r, self.r0, self.p, self.v, self.s, self.t = (k[n] for n in
-                                                           ("r", "r0", "p", "v", "s", "t"))
+        self.r, self.r0, self.p, self.v, self.s, self.t, self.ph, self.sh = (
+            k[n] for n in ("r", "r0", "p", "v", "s", "t", "ph", "sh"))
         self.x, self.b, self.sc = fields.sol, fields.rhs, fields.scalars
 
     @ti.func
@@ -98,13 +101,13 @@ class BiCGSTAB:
         self.total(1, BB)
 
     @ti.kernel
-    def _k1(self):
-        """v = A p, r0.v"""
+    def _k1(self, ph: ti.template()):
+        """v = A ph (ph = M^-1 p), r0.v"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
             s = 0.0
             for i in range(lo, hi):
-                vi = self.apply(self.p, i)
+                vi = self.apply(ph, i)
                 self.v[i] = vi
                 s += self.r0[i] * vi
             self.f.partials[b, 0] = s
@@ -123,13 +126,13 @@ class BiCGSTAB:
             self.s[i] = self.r[i] - alpha * self.v[i]
 
     @ti.kernel
-    def _k3(self):
-        """t = A s, t.s, t.t"""
+    def _k3(self, sh: ti.template()):
+        """t = A sh (sh = M^-1 s), t.s, t.t"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
             ts, tt = 0.0, 0.0
             for i in range(lo, hi):
-                ti_ = self.apply(self.s, i)
+                ti_ = self.apply(sh, i)
                 self.t[i] = ti_
                 ts += ti_ * self.s[i]
                 tt += ti_ * ti_
@@ -139,8 +142,8 @@ class BiCGSTAB:
         self.total(1, TT)
 
     @ti.kernel
-    def _k4(self):
-        """omega = t.s / t.t, x += alpha p + omega s, r = s - omega t, rho' = r0.r, r.r"""
+    def _k4(self, ph: ti.template(), sh: ti.template()):
+        """omega = t.s / t.t, x += alpha ph + omega sh, r = s - omega t, rho' = r0.r, r.r"""
         omega = 0.0
         if self.sc[TT] > 0.0:
             omega = self.sc[TS] / self.sc[TT]
@@ -152,7 +155,7 @@ class BiCGSTAB:
             lo, hi = self.rows(b)
             rn, rr = 0.0, 0.0
             for i in range(lo, hi):
-                self.x[i] += alpha * self.p[i] + omega * self.s[i]
+                self.x[i] += alpha * ph[i] + omega * sh[i]
                 ri = self.s[i] - omega * self.t[i]
                 self.r[i] = ri
                 rn += self.r0[i] * ri
@@ -176,8 +179,10 @@ class BiCGSTAB:
             self.p[i] = self.r[i] + beta * (self.p[i] - omega * self.v[i])
 
     def solve(self, tol: float = 1e-6, max_iterations: int = 1000,
-              check_every: int = 4, max_restarts: int = 5) -> SolveResult:
-        """Solve A x = b from the current x (warm start) to ||r|| <= tol ||b||."""
+              check_every: int = 4, max_restarts: int = 5, precond=None) -> SolveResult:
+        """Solve A x = b from the current x (warm start) to ||r|| <= tol ||b||; ``precond``:
+        an object whose ``apply(src, dst)`` gives dst = M^-1 src (set up for this system)."""
+        ph, sh = (self.ph, self.sh) if precond is not None else (self.p, self.s)
         self._start()
         bnorm = math.sqrt(self.sc[BB])
         if bnorm == 0.0:
@@ -187,10 +192,14 @@ class BiCGSTAB:
         it, restarts = 0, 0
         while res > tol and it < max_iterations:
             for _ in range(min(check_every, max_iterations - it)):
-                self._k1()
+                if precond is not None:
+                    precond.apply(self.p, ph)
+                self._k1(ph)
                 self._k2()
-                self._k3()
-                self._k4()
+                if precond is not None:
+                    precond.apply(self.s, sh)
+                self._k3(sh)
+                self._k4(ph, sh)
                 self._k5()
                 it += 1
             res = math.sqrt(self.sc[RR]) / bnorm

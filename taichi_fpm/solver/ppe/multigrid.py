@@ -1,0 +1,449 @@
+"""A multigrid preconditioner for the row-scaled pressure equation, built on the cell grid of the
+neighbour search (docs/method.md §1.7).
+
+- Level 0 is the particles' rows; only the *live* rows (interior fluid and wet walls) take part.
+  Dirichlet, dry-wall and dummy rows are identity rows, and the preconditioner is the identity
+  there.
+- Level 1: the cells of the cell list, within the box of the cells that hold live rows, are the
+  aggregates, with piecewise-constant prolongation P and restriction R = P^T over the live rows.
+  Level l + 1 aggregates 2^d blocks of level-l cells the same way.  Every coarse operator is the
+  Galerkin product R A P; since a cell is as wide as the support, it is a 3^d-point stencil on
+  its level's grid.  The coarsest grid (at most MG_COARSEST cells) is solved exactly by a dense
+  LU with partial pivoting.
+- One application is a V(2,2) cycle: two damped Jacobi sweeps (omega = 0.7) before and after
+  the coarse-grid correction on every level, the correction weighted by 1.5 (unsmoothed
+  aggregation makes coarse corrections too small).  Neumann wall rows (one-sided normal
+  derivatives, off-diagonals 3.6 times the diagonal) take l1-Jacobi sweeps instead: plain
+  Jacobi does not contract on them (223 iterations instead of 15 on the dam break's first
+  solve with Neumann walls).
+- Levels of more than MG_TAIL cells run in parallel kernels, one per sweep; the smaller ones
+  below them (a few thousand unknowns in all) run their whole part of the cycle in one serial
+  kernel, since a kernel launch (20-40 us) costs more than their arithmetic.
+Every kernel sums in a fixed order, so an application gives the same bits on every run.
+"""
+import numpy as np
+import taichi as ti
+
+from ...constants import MG_COARSEST, MG_LEVELS, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN
+from ..fields import Fields
+
+OMEGA = 0.7        # Jacobi damping
+OVER = 1.5         # weight of the coarse-grid correction
+MG_TAIL = 4096     # levels of at most this many cells run in one serial kernel
+
+
+@ti.data_oriented
+class CellMultigrid:
+    def __init__(self, fields: Fields):
+        self.f = fields
+        self.dim = fields.dim
+        self.levels = 0          # cell levels in use (1 .. levels), set by setup()
+        self.sizes = []
+        self.tail = 1            # the first level of the serial tail
+
+    # -- grids --------------------------------------------------------------------------------
+    def _plan(self) -> None:
+        """Level dims and offsets: level 1 the box of the cells with live rows, each further
+        level half as many cells per axis, down to at most MG_COARSEST cells."""
+        f = self.f
+        lo, hi = f.mg_box.to_numpy()
+        n = np.maximum(hi - lo + 1, 1).astype(int)
+        dims, offsets = [n], [0]
+        while int(np.prod(dims[-1])) > MG_COARSEST:
+            dims.append((dims[-1] + 1) // 2)
+        if len(dims) > MG_LEVELS:
+            raise RuntimeError(f"multigrid: {len(dims)} levels for a box of {n.tolist()} cells "
+                               f"(at most {MG_LEVELS})")
+        for d in dims:
+            offsets.append(offsets[-1] + int(np.prod(d)))
+        if offsets[-1] > f.mg_b.shape[0]:
+            raise RuntimeError(f"multigrid: {offsets[-1]} cells on all levels exceed the "
+                               f"capacity {f.mg_b.shape[0]}")
+        self.levels, self.sizes = len(dims), [int(np.prod(d)) for d in dims]
+        self.tail = next(k for k in range(1, len(dims) + 1)
+                         if self.sizes[k - 1] <= MG_TAIL or k == len(dims))
+        for level, (d, off) in enumerate(zip(dims, offsets), start=1):
+            f.mg_n[level] = d.tolist()
+            f.mg_offset[level] = off
+        f.mg_offset[len(dims) + 1] = offsets[-1]
+
+    @ti.func
+    def coords(self, c, level):
+        """Cell coordinates of cell c of a level (linear index x + n_x (y + n_y z))."""
+        n = self.f.mg_n[level]
+        v = ti.Vector.zero(ti.i32, self.dim)
+        for a in ti.static(range(self.dim)):
+            v[a] = c % n[a]
+            c //= n[a]
+        return v
+
+    @ti.func
+    def linear(self, v, level):
+        n = self.f.mg_n[level]
+        idx = v[self.dim - 1]
+        for a in ti.static(range(self.dim - 2, -1, -1)):
+            idx = idx * n[a] + v[a]
+        return idx
+
+    @ti.func
+    def inside(self, v, level) -> ti.i32:
+        n = self.f.mg_n[level]
+        ok = 1
+        for a in ti.static(range(self.dim)):
+            if v[a] < 0 or v[a] >= n[a]:
+                ok = 0
+        return ok
+
+    @ti.func
+    def offset(self, o):
+        """The cell offset (-1, 0, 1 per axis) of stencil slot o (0 .. 3^d - 1)."""
+        d = ti.Vector.zero(ti.i32, self.dim)
+        for a in ti.static(range(self.dim)):
+            d[a] = (o // (3 ** a)) % 3 - 1
+        return d
+
+    @ti.func
+    def slot(self, d) -> ti.i32:
+        o = 0
+        for a in ti.static(range(self.dim)):
+            o += (d[a] + 1) * (3 ** a)
+        return o
+
+    @ti.func
+    def live(self, i) -> ti.i32:
+        r = self.f.row[i]
+        return r == ROW_INTERIOR or r == ROW_NEUMANN or r == ROW_EXTRAPOLATED
+
+    @ti.func
+    def grid_cell(self, i):
+        """The cell of the neighbour search's grid that particle i is in."""
+        return ti.cast(ti.floor((self.f.state[i].x - self.f.grid_lo[None]) /
+                                self.f.cell_size[None]), ti.i32)
+
+    @ti.func
+    def grid_index(self, v):
+        """Linear index in the neighbour search's grid of level-1 cell v."""
+        g = v + self.f.mg_box[0]
+        n = self.f.grid_n[None]
+        idx = g[self.dim - 1]
+        for a in ti.static(range(self.dim - 2, -1, -1)):
+            idx = idx * n[a] + g[a]
+        return idx
+
+    # -- setup: the Galerkin operators of every level -------------------------------------------
+    @ti.kernel
+    def _box(self):
+        """The box of the cells that hold live rows (integer atomics: the same on every run)."""
+        big = 1 << 30
+        self.f.mg_box[0] = ti.Vector([big] * self.dim)
+        self.f.mg_box[1] = ti.Vector([-big] * self.dim)
+        for i in range(self.f.n[None]):
+            if self.live(i):
+                g = self.grid_cell(i)
+                for a in ti.static(range(self.dim)):
+                    ti.atomic_min(self.f.mg_box[0][a], g[a])
+                    ti.atomic_max(self.f.mg_box[1][a], g[a])
+        for _ in range(1):           # no live row at all: a one-cell box
+            if self.f.mg_box[0][0] > self.f.mg_box[1][0]:
+                self.f.mg_box[0] = ti.Vector.zero(ti.i32, self.dim)
+                self.f.mg_box[1] = ti.Vector.zero(ti.i32, self.dim)
+
+    @ti.kernel
+    def _cells_of_rows(self):
+        """Each row's level-1 cell, and its Jacobi weight: omega, or 1 / the row's l1 norm
+        for a Neumann row."""
+        for i in range(self.f.n[None]):
+            self.f.mg_cell[i] = self.linear(self.grid_cell(i) - self.f.mg_box[0], 1)
+            w = OMEGA
+            if self.f.row[i] == ROW_NEUMANN:
+                l1 = 0.0
+                for k in range(self.f.nnbr[i]):
+                    l1 += ti.abs(self.f.c_row[i, k])
+                w = 1.0 / ti.max(l1, 1e-30)
+            self.f.mg_w[i] = w
+
+    @ti.kernel
+    def _assemble_cells(self):
+        """Level 1: A1[c, d] = the sum of a_ij over live rows i of cell c and live j of cell
+        c + d (the rows of a cell are contiguous: the particles are in cell order)."""
+        off = self.f.mg_offset[1]
+        for c in range(self.f.mg_offset[2] - off):
+            acc = ti.Vector.zero(float, 3 ** self.dim)
+            vc = self.coords(c, 1)
+            g = self.grid_index(vc)
+            for i in range(self.f.cell_start[g], self.f.cell_start[g + 1]):
+                if self.live(i):
+                    for k in range(self.f.nnbr[i]):
+                        j = self.f.nbr[i, k]
+                        if self.live(j):
+                            acc[self.slot(self.coords(self.f.mg_cell[j], 1) - vc)] += \
+                                self.f.c_row[i, k]
+            for o in ti.static(range(3 ** self.dim)):
+                self.f.mg_A[off + c, o] = acc[o]
+            self._set_inverse(off + c)
+
+    @ti.func
+    def _assemble_cell(self, level, C):
+        """Row C of level l + 1: the sum over the 2^d children of the cell."""
+        fo, co = self.f.mg_offset[level], self.f.mg_offset[level + 1]
+        for o in ti.static(range(3 ** self.dim)):
+            self.f.mg_A[co + C, o] = 0.0
+        vC = self.coords(C, level + 1)
+        for child in ti.static(range(2 ** self.dim)):
+            vc = 2 * vC
+            for a in ti.static(range(self.dim)):
+                vc[a] += (child >> a) & 1
+            if self.inside(vc, level):
+                c = self.linear(vc, level)
+                for o in ti.static(range(3 ** self.dim)):
+                    a = self.f.mg_A[fo + c, o]
+                    if a != 0.0:
+                        d = (vc + self.offset(o)) // 2 - vC
+                        self.f.mg_A[co + C, self.slot(d)] += a
+        self._set_inverse(co + C)
+
+    @ti.kernel
+    def _assemble_coarse(self, level: ti.i32):
+        for C in range(self.f.mg_offset[level + 2] - self.f.mg_offset[level + 1]):
+            self._assemble_cell(level, C)
+
+    @ti.func
+    def _set_inverse(self, row):
+        """1 / the diagonal for the Jacobi sweeps; a cell without live rows (an all-zero row)
+        gets 0, so its unknown stays 0; a non-positive diagonal (not seen in a Laplacian-like
+        operator, but not excluded) takes the row's l1 norm instead."""
+        centre = ti.static((3 ** self.dim - 1) // 2)
+        d = self.f.mg_A[row, centre]
+        l1 = 0.0
+        for o in ti.static(range(3 ** self.dim)):
+            l1 += ti.abs(self.f.mg_A[row, o])
+        inv = 0.0
+        if d > 0.0:
+            inv = 1.0 / d
+        elif l1 > 0.0:
+            inv = 1.0 / l1
+        self.f.mg_inv[row] = inv
+
+    @ti.kernel
+    def _factor_coarsest(self, level: ti.i32):
+        """Dense LU with partial pivoting of the coarsest operator (<= MG_COARSEST cells)."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            off = self.f.mg_offset[level]
+            m = self.f.mg_offset[level + 1] - off
+            for i in range(m):
+                for j in range(m):
+                    self.f.mg_lu[i, j] = 0.0
+                vi = self.coords(i, level)
+                for o in ti.static(range(3 ** self.dim)):
+                    vj = vi + self.offset(o)
+                    if self.inside(vj, level):
+                        self.f.mg_lu[i, self.linear(vj, level)] += self.f.mg_A[off + i, o]
+                if self.f.mg_inv[off + i] == 0.0:          # a cell without live rows
+                    self.f.mg_lu[i, i] = 1.0
+            for k in range(m):
+                p = k
+                for i in range(k + 1, m):
+                    if ti.abs(self.f.mg_lu[i, k]) > ti.abs(self.f.mg_lu[p, k]):
+                        p = i
+                self.f.mg_piv[k] = p
+                if p != k:
+                    for j in range(m):
+                        t = self.f.mg_lu[k, j]
+                        self.f.mg_lu[k, j] = self.f.mg_lu[p, j]
+                        self.f.mg_lu[p, j] = t
+                piv = self.f.mg_lu[k, k]
+                if ti.abs(piv) < 1e-30:      # a singular coarse operator: leave that mode alone
+                    self.f.mg_lu[k, k] = 1e30
+                    piv = 1e30
+                for i in range(k + 1, m):
+                    lik = self.f.mg_lu[i, k] / piv
+                    self.f.mg_lu[i, k] = lik
+                    for j in range(k + 1, m):
+                        self.f.mg_lu[i, j] -= lik * self.f.mg_lu[k, j]
+
+    def setup(self) -> None:
+        """The operators of every level for the rows just assembled (once per solve)."""
+        self._box()
+        self._plan()
+        self._cells_of_rows()
+        self._assemble_cells()
+        for level in range(1, self.levels):
+            self._assemble_coarse(level)
+        self._factor_coarsest(self.levels)
+
+    # -- the cycle on the cell levels -----------------------------------------------------------
+    @ti.func
+    def _value(self, src: ti.template(), level, v, corr: ti.template()):
+        """src at cell v of a level, plus the weighted correction of its parent cell."""
+        val = src[self.f.mg_offset[level] + self.linear(v, level)]
+        if ti.static(corr):
+            val += OVER * self.f.mg_y[self.f.mg_offset[level + 1] +
+                                      self.linear(v // 2, level + 1)]
+        return val
+
+    @ti.func
+    def _sweep(self, level, c, src: ti.template(), dst: ti.template(), corr: ti.template()):
+        """One damped Jacobi sweep at cell c: dst = x + omega (b - A x) / diag, with x = src
+        (+ the parent level's correction, prolongated and weighted, if corr)."""
+        off = self.f.mg_offset[level]
+        vc = self.coords(c, level)
+        res = self.f.mg_b[off + c]
+        for o in ti.static(range(3 ** self.dim)):
+            a = self.f.mg_A[off + c, o]
+            if a != 0.0:
+                res -= a * self._value(src, level, vc + self.offset(o), corr)
+        dst[off + c] = self._value(src, level, vc, corr) + OMEGA * res * self.f.mg_inv[off + c]
+
+    @ti.func
+    def _restrict_cell(self, level, C):
+        """Cell C of level l + 1: its right side, the residuals (of mg_y) of its 2^d children
+        summed; its unknown after one Jacobi sweep from zero."""
+        fo, co = self.f.mg_offset[level], self.f.mg_offset[level + 1]
+        vC = self.coords(C, level + 1)
+        s = 0.0
+        for child in ti.static(range(2 ** self.dim)):
+            vc = 2 * vC
+            for a in ti.static(range(self.dim)):
+                vc[a] += (child >> a) & 1
+            if self.inside(vc, level):
+                c = self.linear(vc, level)
+                res = self.f.mg_b[fo + c]
+                for o in ti.static(range(3 ** self.dim)):
+                    a = self.f.mg_A[fo + c, o]
+                    if a != 0.0:
+                        res -= a * self.f.mg_y[fo + self.linear(vc + self.offset(o), level)]
+                s += res
+        self.f.mg_b[co + C] = s
+        self.f.mg_x[co + C] = OMEGA * s * self.f.mg_inv[co + C]
+
+    @ti.func
+    def _solve_coarsest(self, level):
+        """mg_y = A^-1 mg_b on the coarsest level, by the LU of _factor_coarsest (serial)."""
+        off = self.f.mg_offset[level]
+        m = self.f.mg_offset[level + 1] - off
+        for i in range(m):
+            self.f.mg_y[off + i] = self.f.mg_b[off + i]
+        for k in range(m):
+            p = self.f.mg_piv[k]
+            if p != k:
+                t = self.f.mg_y[off + k]
+                self.f.mg_y[off + k] = self.f.mg_y[off + p]
+                self.f.mg_y[off + p] = t
+            for i in range(k + 1, m):
+                self.f.mg_y[off + i] -= self.f.mg_lu[i, k] * self.f.mg_y[off + k]
+        for ii in range(m):
+            i = m - 1 - ii
+            s = self.f.mg_y[off + i]
+            for j in range(i + 1, m):
+                s -= self.f.mg_lu[i, j] * self.f.mg_y[off + j]
+            self.f.mg_y[off + i] = s / self.f.mg_lu[i, i]
+
+    @ti.func
+    def _size(self, level):
+        return self.f.mg_offset[level + 1] - self.f.mg_offset[level]
+
+    @ti.kernel
+    def _smooth(self, level: ti.i32, src: ti.template(), dst: ti.template(), corr: ti.template()):
+        for c in range(self._size(level)):
+            self._sweep(level, c, src, dst, corr)
+
+    @ti.kernel
+    def _restrict(self, level: ti.i32):
+        for C in range(self._size(level + 1)):
+            self._restrict_cell(level, C)
+
+    @ti.kernel
+    def _tail(self, first: ti.i32, last: ti.i32):
+        """The cycle on levels first .. last (the coarsest), their right sides and first sweep
+        already made: pre-smoothing and restriction down, the coarsest solve, correction and
+        post-smoothing up; mg_y holds each level's result."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            for level in range(first, last):
+                for c in range(self._size(level)):
+                    self._sweep(level, c, self.f.mg_x, self.f.mg_y, False)
+                for C in range(self._size(level + 1)):
+                    self._restrict_cell(level, C)
+            self._solve_coarsest(last)
+            for k in range(last - first):
+                level = last - 1 - k
+                for c in range(self._size(level)):
+                    self._sweep(level, c, self.f.mg_y, self.f.mg_x, True)
+                for c in range(self._size(level)):
+                    self._sweep(level, c, self.f.mg_x, self.f.mg_y, False)
+
+    # -- the cycle on the particles -------------------------------------------------------------
+    @ti.kernel
+    def _fine_pre(self, r: ti.template(), z: ti.template()):
+        """Two Jacobi sweeps from z = 0 on the live rows, in one pass: z = z1 + w (r - A z1)
+        with z1 = w r (w the row's Jacobi weight; the rows are scaled to a unit diagonal);
+        z = r elsewhere."""
+        for i in range(self.f.n[None]):
+            if self.live(i):
+                s = 0.0
+                for k in range(self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    zj = r[j]
+                    if self.live(j):
+                        zj = self.f.mg_w[j] * r[j]
+                    s += self.f.c_row[i, k] * zj
+                w = self.f.mg_w[i]
+                z[i] = w * r[i] + w * (r[i] - s)
+            else:
+                z[i] = r[i]
+
+    @ti.kernel
+    def _fine_restrict(self, r: ti.template(), z: ti.template()):
+        """Level 1's right sides: the live rows' residuals r - A z summed per cell; its first
+        Jacobi sweep from zero."""
+        off = self.f.mg_offset[1]
+        for c in range(self._size(1)):
+            g = self.grid_index(self.coords(c, 1))
+            s = 0.0
+            for i in range(self.f.cell_start[g], self.f.cell_start[g + 1]):
+                if self.live(i):
+                    ri = r[i]
+                    for k in range(self.f.nnbr[i]):
+                        ri -= self.f.c_row[i, k] * z[self.f.nbr[i, k]]
+                    s += ri
+            self.f.mg_b[off + c] = s
+            self.f.mg_x[off + c] = OMEGA * s * self.f.mg_inv[off + c]
+
+    @ti.kernel
+    def _fine_post(self, r: ti.template(), src: ti.template(), dst: ti.template(),
+                   corr: ti.template()):
+        """One Jacobi sweep on the live rows: dst = z + w (r - A z), z = src (+ the weighted
+        level-1 correction of the row's cell, if corr); dst = r elsewhere."""
+        off = self.f.mg_offset[1]
+        for i in range(self.f.n[None]):
+            if self.live(i):
+                zi = src[i]
+                if ti.static(corr):
+                    zi += OVER * self.f.mg_y[off + self.f.mg_cell[i]]
+                s = 0.0
+                for k in range(self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    zj = src[j]
+                    if ti.static(corr):
+                        if self.live(j):
+                            zj += OVER * self.f.mg_y[off + self.f.mg_cell[j]]
+                    s += self.f.c_row[i, k] * zj
+                dst[i] = zi + self.f.mg_w[i] * (r[i] - s)
+            else:
+                dst[i] = r[i]
+
+    def apply(self, r, z) -> None:
+        """z = M^-1 r by one V(2,2) cycle (``setup`` first, after the rows are assembled)."""
+        f, L, T, w = self.f, self.levels, self.tail, self.f.kr["w"]
+        self._fine_pre(r, z)
+        self._fine_restrict(r, z)
+        for level in range(1, T):
+            self._smooth(level, f.mg_x, f.mg_y, False)       # pre-smoothing, second sweep
+            self._restrict(level)
+        self._tail(T, L)
+        for level in range(T - 1, 0, -1):
+            self._smooth(level, f.mg_y, f.mg_x, True)        # correction + post-smoothing
+            self._smooth(level, f.mg_x, f.mg_y, False)
+        self._fine_post(r, z, w, True)
+        self._fine_post(r, w, z, False)
