@@ -18,6 +18,9 @@ GAUSS_ALPHA = 6.25                                       # w = exp(-GAUSS_ALPHA 
 # -- pressure-equation row types (docs/method.md §1.6) ---------------------------------------------
 ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN, ROW_EXTRAPOLATED = 0, 1, 2, 3, 4
 
+# -- parallel scans and sums -----------------------------------------------------------------------
+SCAN_BLOCK = 1024            # cells per block of the cell list's parallel scan
+
 # -- the multigrid preconditioner of the pressure solve (docs/method.md §1.7) --------------------------
 MG_LEVELS = 12               # cell levels at most (a 4096^3 grid)
 MG_COARSEST = 64             # cells of the coarsest grid, solved by a dense LU

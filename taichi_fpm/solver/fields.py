@@ -7,7 +7,7 @@ dimension (:mod:`.pool` hands them out).  No field is scratch space for another 
 import numpy as np
 import taichi as ti
 
-from ..constants import FLUID, MAX_OBSTACLES, MG_COARSEST, MG_LEVELS, N_DIAG
+from ..constants import FLUID, MAX_OBSTACLES, MG_COARSEST, MG_LEVELS, N_DIAG, SCAN_BLOCK
 from . import backend
 
 
@@ -64,6 +64,7 @@ class Fields:
         self.cell_count = ti.field(ti.i32, shape=max_cells)
         self.cell_start = ti.field(ti.i32, shape=max_cells + 1)
         self.cell_cursor = ti.field(ti.i32, shape=max_cells)
+        self.scan_block = ti.field(ti.i32, shape=max_cells // SCAN_BLOCK + 1)
         self.cell_id = ti.field(ti.i32, shape=capacity)
         self.perm = ti.field(ti.i32, shape=capacity)
         self.escaped = ti.field(ti.i32, shape=())      # fluid that left the grid this update

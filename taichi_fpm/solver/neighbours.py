@@ -2,8 +2,8 @@
 
 Steps (all kernels; one host read at the end for the error flags):
   1. cell index of every particle, atomic count per cell;
-  2. exclusive scan of the counts (serial on the CPU: Taichi's parallel prefix sum does not run
-     on x64; on CUDA/Vulkan a serial loop over the cells is still cheap next to the rest);
+  2. exclusive scan of the counts, in parallel blocks (Taichi's own prefix sum does not run on
+     x64, and a serial loop over the cells runs on one thread of a GPU);
   3. scatter by atomic cursor, then a per-cell insertion sort by particle id, because the atomic
      scatter order changes from run to run and results must be reproducible;
   4. physical reorder of the particle struct into cell order (neighbours become near in memory);
@@ -17,7 +17,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from ..constants import DUMMY, ESCAPED, FLUID
+from ..constants import DUMMY, ESCAPED, FLUID, SCAN_BLOCK
 from .fields import Fields
 
 
@@ -102,11 +102,29 @@ class CellList:
 
     @ti.kernel
     def _scan(self, ncells: ti.i32):
-        ti.loop_config(serialize=True)
+        """Exclusive scan of the counts into cell_start, in parallel blocks of SCAN_BLOCK
+        cells: a scan within each block, a short serial scan of the block totals, then each
+        cell adds its block's offset (integers: the same on any backend and thread count)."""
+        B = ti.static(SCAN_BLOCK)
+        nb = (ncells + B - 1) // B
         self.f.cell_start[0] = 0
+        for b in range(nb):
+            run = 0
+            for c in range(b * B, ti.min((b + 1) * B, ncells)):
+                run += self.f.cell_count[c]
+                self.f.cell_start[c + 1] = run
+            self.f.scan_block[b] = run
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            off = 0
+            for b in range(nb):
+                t = self.f.scan_block[b]
+                self.f.scan_block[b] = off
+                off += t
         for c in range(ncells):
-            self.f.cell_start[c + 1] = self.f.cell_start[c] + self.f.cell_count[c]
-            self.f.cell_cursor[c] = self.f.cell_start[c]
+            end = self.f.cell_start[c + 1] + self.f.scan_block[c // B]
+            self.f.cell_start[c + 1] = end
+            self.f.cell_cursor[c] = end - self.f.cell_count[c]
 
     @ti.kernel
     def _scatter(self):

@@ -18,13 +18,15 @@ neighbour search (docs/method.md §1.7).
   solve with Neumann walls).
 - Levels of more than MG_TAIL cells run in parallel kernels, one per sweep; the smaller ones
   below them (a few thousand unknowns in all) run their whole part of the cycle in one serial
-  kernel, since a kernel launch (20-40 us) costs more than their arithmetic.
+  kernel, since on a CPU a kernel launch (20-40 us) costs more than their arithmetic.  On a GPU,
+  where a serial kernel runs on one thread, only the coarsest grid's LU is serial.
 Every kernel sums in a fixed order, so an application gives the same bits on every run.
 """
 import numpy as np
 import taichi as ti
 
 from ...constants import MG_COARSEST, MG_LEVELS, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN
+from .. import backend
 from ..fields import Fields
 
 OMEGA = 0.7        # Jacobi damping
@@ -60,8 +62,9 @@ class CellMultigrid:
             raise RuntimeError(f"multigrid: {offsets[-1]} cells on all levels exceed the "
                                f"capacity {f.mg_b.shape[0]}")
         self.levels, self.sizes = len(dims), [int(np.prod(d)) for d in dims]
+        tail = MG_COARSEST if backend.current().is_gpu else MG_TAIL
         self.tail = next(k for k in range(1, len(dims) + 1)
-                         if self.sizes[k - 1] <= MG_TAIL or k == len(dims))
+                         if self.sizes[k - 1] <= tail or k == len(dims))
         for level, (d, off) in enumerate(zip(dims, offsets), start=1):
             f.mg_n[level] = d.tolist()
             f.mg_offset[level] = off
