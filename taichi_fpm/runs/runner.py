@@ -123,8 +123,9 @@ class _Run:
         from ..solver import Simulation
         scene, log = self.scene, self.log
         self.be = backend.current()        # run() started it
-        log(f"scene {scene.name} ({scene.source}), {scene.dimension}D")
+        # the device first: a software Vulkan device must not be read as a GPU (benchmarks)
         log(self.be.describe())
+        log(f"scene {scene.name} ({scene.source}), {scene.dimension}D")
         self.sim = sim = Simulation(scene, log=lambda m: log(str(m)))
         c = sim.counts()
         log(f"particles: {c['fluid']} fluid, {c['wall']} wall, {c['dummy']} dummy "
@@ -271,8 +272,7 @@ class _Run:
                 "checkpoint": ({"t": self.last_ck[0], "step": self.last_ck[1]}
                                if self.last_ck else None)})
         if self.be is not None:
-            rec["arch"] = {"requested": self.be.requested, "arch": self.be.arch,
-                           "precision": self.be.precision}
+            rec["arch"] = self.be.record()
         try:
             with open(out / "summary.json", "w", encoding="utf-8") as f:
                 json.dump(rec, f, indent=2)

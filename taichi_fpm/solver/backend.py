@@ -1,7 +1,9 @@
-"""Start Taichi on a chosen backend and precision (the only place that calls ``ti.init``).
+"""Start Taichi on a chosen backend and precision (the only place that calls ``ti.init``), and
+name the device it runs on (:mod:`.device`), so that a software Vulkan device is never taken
+for a GPU.
 
-``gpu`` tries CUDA, then Vulkan, then falls back to the CPU with one line saying so.  We never
-pass ``ti.gpu``: on a machine without a GPU it crashed the process while probing OpenGL
+``gpu`` tries CUDA, then Vulkan on a GPU (not a software Vulkan device such as lavapipe), then
+falls back to the CPU with one line saying so.  We never pass ``ti.gpu``: on a machine without a GPU it crashed the process while probing OpenGL
 (docs/method.md §8).
 """
 from __future__ import annotations
@@ -9,6 +11,8 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass
+
+from . import device
 
 ARCHES = ("cpu", "cuda", "vulkan", "gpu")
 PRECISIONS = ("f32", "f64")
@@ -19,13 +23,26 @@ class Backend:
     requested: str
     arch: str          # what is in force: "x64", "arm64", "cuda", "vulkan"
     precision: str
+    # what it runs on (.device): "llvmpipe (LLVM 15.0.6, 256 bits)", a GPU's name, the CPU model
+    device: str = "unknown device"
+    device_kind: str = "unknown"   # "cpu", "gpu", "software" (Vulkan on the CPU), "unknown"
+    device_detail: str = ""        # "a software Vulkan 1.3 device on the CPU, not a GPU", ...
 
     @property
     def is_gpu(self) -> bool:
+        """A GPU backend's code path (CUDA, Vulkan), whatever the device runs on."""
         return self.arch in ("cuda", "vulkan")
 
     def describe(self) -> str:
-        return f"taichi arch {self.arch} (requested {self.requested}), precision {self.precision}"
+        on = f"{self.device}, {self.device_detail}" if self.device_detail else self.device
+        return (f"taichi arch {self.arch} on {on} (requested {self.requested}), "
+                f"precision {self.precision}")
+
+    def record(self) -> dict:
+        """The backend as summary.json's "arch" record."""
+        return {"requested": self.requested, "arch": self.arch, "precision": self.precision,
+                "device": self.device, "device_kind": self.device_kind,
+                "device_detail": self.device_detail}
 
 
 _current: Backend | None = None
@@ -57,6 +74,16 @@ def _try_init(ti, arch, fp, cache_dir, fallback: bool):
     return str(ti.lang.impl.current_cfg().arch).split(".")[-1]
 
 
+def _device(ti, arch: str) -> device.Device:
+    """What ``arch`` runs on; never raises (a driver query that fails names no device)."""
+    try:
+        if arch in ("vulkan", "cuda"):
+            return device.query(arch)
+        return device.cpu_device(int(ti.lang.impl.current_cfg().cpu_max_num_threads))
+    except Exception as e:  # noqa: BLE001 - the name is for the record, the run goes on
+        return device.Device("unknown device", "unknown", f"device query failed: {e}")
+
+
 def init(arch: str = "cpu", precision: str = "f64", cache_dir: str | None = None,
          announce=print) -> Backend:
     """Start Taichi. Returns the backend in force and prints it (``announce=None`` is quiet).
@@ -81,6 +108,7 @@ def init(arch: str = "cpu", precision: str = "f64", cache_dir: str | None = None
     fp = ti.f64 if precision == "f64" else ti.f32
     cache_dir = cache_dir or os.environ.get("TAICHI_FPM_CACHE") or os.path.join(
         os.path.expanduser("~"), ".cache", "taichi-fpm")
+    dev = None
     if arch == "cpu":
         got = _try_init(ti, ti.cpu, fp, cache_dir, True)
     elif arch in ("cuda", "vulkan"):
@@ -92,21 +120,32 @@ def init(arch: str = "cpu", precision: str = "f64", cache_dir: str | None = None
                 f"--arch {arch}: Taichi cannot start its {arch} backend on this machine ({e}); "
                 "--arch gpu tries CUDA, then Vulkan, then runs on the CPU; --arch cpu runs "
                 "there") from e
-    else:  # gpu: CUDA, then Vulkan, else CPU
-        got = None
+    else:  # gpu: CUDA, then Vulkan on a GPU, else CPU
+        got, why = None, "no usable GPU backend (CUDA, Vulkan)"
         for cand in (ti.cuda, ti.vulkan):
             try:
                 got = _try_init(ti, cand, fp, cache_dir, False)
-                break
             except Exception:  # noqa: BLE001 - any failure means "not here"
                 ti.reset()
+                continue
+            dev = _device(ti, got)
+            if dev.kind != "software":
+                break
+            # a software Vulkan device (lavapipe) runs the CPU's work 10-40x slower than the
+            # CPU backend: "gpu" means a GPU; --arch vulkan still takes it
+            why = f"the Vulkan device is {dev.describe()} (--arch vulkan uses it)"
+            got, dev = None, None
+            ti.reset()
         if got is None:
-            print("no usable GPU backend (CUDA, Vulkan): running on the CPU", file=sys.stderr)
+            print(f"{why}: running on the CPU", file=sys.stderr)
             got = _try_init(ti, ti.cpu, fp, cache_dir, True)
     if precision == "f64" and got == "vulkan":
         print("warning: f64 on Vulkan needs a device extension; use --precision f32 if it fails",
               file=sys.stderr)
-    _current = Backend(requested=arch, arch=got, precision=precision)
+    if dev is None:
+        dev = _device(ti, got)
+    _current = Backend(requested=arch, arch=got, precision=precision, device=dev.name,
+                       device_kind=dev.kind, device_detail=dev.detail)
     if announce:
         announce(_current.describe())
     return _current

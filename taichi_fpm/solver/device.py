@@ -36,14 +36,10 @@ QUERY_TIMEOUT_S = 20
 class Device:
     name: str            # "llvmpipe (LLVM 15.0.6, 256 bits)", "NVIDIA H100 80GB HBM3", ...
     kind: str            # "cpu", "gpu", "software" (a Vulkan device on the CPU), "unknown"
-    detail: str = ""     # "Vulkan 1.3, CPU device", "2 threads", or why the name is unknown
+    detail: str = ""     # what it is ("a discrete GPU, Vulkan 1.3"), or why it is unknown
 
     def describe(self) -> str:
-        extra = f", {self.detail}" if self.detail else ""
-        if self.kind == "software":
-            return f"{self.name} (a software device on the CPU, not a GPU{extra})"
-        return f"{self.name} ({self.kind}{extra})" if self.kind != "unknown" else \
-            f"unknown device{extra}"
+        return f"{self.name}, {self.detail}" if self.detail else self.name
 
 
 def cpu_model() -> str:
@@ -61,7 +57,8 @@ def cpu_model() -> str:
 
 def cpu_device(threads: int | None) -> Device:
     n = threads or os.cpu_count()
-    return Device(cpu_model(), "cpu", f"{n} thread{'s' if n != 1 else ''}" if n else "")
+    return Device(cpu_model(), "cpu", f"the CPU, {n} thread{'s' if n != 1 else ''}" if n
+                  else "the CPU")
 
 
 def query(api: str) -> Device:
@@ -153,8 +150,10 @@ def vulkan_pick(devices: list[dict]) -> dict:
 
 def _vulkan() -> dict:
     d = vulkan_pick(vulkan_devices())
-    kind = "software" if d["type"] == "CPU" else "gpu"
-    return {"name": d["name"], "kind": kind, "detail": f"Vulkan {d['api']}, {d['type']} device"}
+    if d["type"] == "CPU":
+        return {"name": d["name"], "kind": "software",
+                "detail": f"a software Vulkan {d['api']} device on the CPU, not a GPU"}
+    return {"name": d["name"], "kind": "gpu", "detail": f"{d['type']}, Vulkan {d['api']}"}
 
 
 def _cuda() -> dict:
@@ -169,7 +168,7 @@ def _cuda() -> dict:
     cu.cuDriverGetVersion(ctypes.byref(version))
     v = version.value
     return {"name": buf.value.decode("utf-8", "replace"), "kind": "gpu",
-            "detail": f"CUDA device 0, driver API {v // 1000}.{v % 1000 // 10}"}
+            "detail": f"GPU, CUDA device 0, driver API {v // 1000}.{v % 1000 // 10}"}
 
 
 def main(argv) -> int:

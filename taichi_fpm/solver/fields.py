@@ -74,7 +74,10 @@ class Fields:
         self.sol = ti.field(float, shape=capacity)
         self.kr = {name: ti.field(float, shape=capacity)
                    for name in ("r", "r0", "p", "v", "s", "t")}
-        acc = ti.f64 if _f64_ok() else float   # reductions accumulate in f64 where it exists
+        # Reductions accumulate in f64 where the backend has it (every one but Vulkan), also in
+        # an f32 run: kernels declare their sums as ``acc`` (``ti.cast(0.0, f.acc)``), since a
+        # sum declared ``0.0`` is f32 there whatever it adds (docs/method.md §8.1)
+        self.acc = acc = ti.f64 if _f64_ok() else float
         self.scalars = ti.field(acc, shape=16)
         # per-block partial sums: reductions in a fixed order, so runs are reproducible
         self.block = 64

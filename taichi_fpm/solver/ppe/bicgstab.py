@@ -70,9 +70,19 @@ class BiCGSTAB:
         return (self.f.n[None] + self.f.block - 1) // self.f.block
 
     @ti.func
+    def zero(self):
+        """0 in the accumulation precision (f64 also in an f32 run, but on Vulkan)."""
+        return ti.cast(0.0, self.f.acc)
+
+    @ti.func
+    def wide(self, x):
+        """A term of a sum in the accumulation precision (the product too, not just the sum)."""
+        return ti.cast(x, self.f.acc)
+
+    @ti.func
     def total(self, c: ti.template(), slot: ti.template()):
         ti.loop_config(serialize=True)
-        s = 0.0
+        s = self.zero()
         for b in range(self.blocks()):
             s += self.f.partials[b, c]
         self.sc[slot] = s
@@ -83,14 +93,14 @@ class BiCGSTAB:
         self.sc[BREAK] = 0.0
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            rr, bb = 0.0, 0.0
+            rr, bb = self.zero(), self.zero()
             for i in range(lo, hi):
                 ri = self.b[i] - self.apply(self.x, i)
                 self.r[i] = ri
                 self.r0[i] = ri
                 self.p[i] = ri
-                rr += ri * ri
-                bb += self.b[i] * self.b[i]
+                rr += self.wide(ri) * ri
+                bb += self.wide(self.b[i]) * self.b[i]
             self.f.partials[b, 0] = rr
             self.f.partials[b, 1] = bb
         self.total(0, RHO)
@@ -102,11 +112,11 @@ class BiCGSTAB:
         """v = A p, r0.v"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            s = 0.0
+            s = self.zero()
             for i in range(lo, hi):
                 vi = self.apply(self.p, i)
                 self.v[i] = vi
-                s += self.r0[i] * vi
+                s += self.wide(self.r0[i]) * vi
             self.f.partials[b, 0] = s
         self.total(0, R0V)
 
@@ -127,12 +137,12 @@ class BiCGSTAB:
         """t = A s, t.s, t.t"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            ts, tt = 0.0, 0.0
+            ts, tt = self.zero(), self.zero()
             for i in range(lo, hi):
                 ti_ = self.apply(self.s, i)
                 self.t[i] = ti_
-                ts += ti_ * self.s[i]
-                tt += ti_ * ti_
+                ts += self.wide(ti_) * self.s[i]
+                tt += self.wide(ti_) * ti_
             self.f.partials[b, 0] = ts
             self.f.partials[b, 1] = tt
         self.total(0, TS)
@@ -150,13 +160,13 @@ class BiCGSTAB:
         alpha = self.sc[ALPHA]
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            rn, rr = 0.0, 0.0
+            rn, rr = self.zero(), self.zero()
             for i in range(lo, hi):
                 self.x[i] += alpha * self.p[i] + omega * self.s[i]
                 ri = self.s[i] - omega * self.t[i]
                 self.r[i] = ri
-                rn += self.r0[i] * ri
-                rr += ri * ri
+                rn += self.wide(self.r0[i]) * ri
+                rr += self.wide(ri) * ri
             self.f.partials[b, 0] = rn
             self.f.partials[b, 1] = rr
         self.total(0, RHO_NEW)
