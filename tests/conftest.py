@@ -30,8 +30,10 @@ pool.reserve(3, 20_000, 20_000)
 # heaviest ones first (longest-first scheduling). Measured from a cold cache with
 # `pytest --durations=0`, 2026-12-16 (kernel sets shared): solver_3d 70 s, api 34, failures 21,
 # mls 19, moving_walls 18, cli 16; every other module is under 10 s.
-HEAVY_FIRST = ("test_solver_3d", "test_api", "test_failures", "test_mls", "test_moving_walls",
-               "test_cli")
+# test_vulkan first of all: its child process (the Vulkan cases, ~1-2 minutes on a software
+# device) then runs beside the rest of the suite.
+HEAVY_FIRST = ("test_vulkan", "test_solver_3d", "test_api", "test_failures", "test_mls",
+               "test_moving_walls", "test_cli")
 
 
 def pytest_collection_modifyitems(items):

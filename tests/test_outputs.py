@@ -149,6 +149,12 @@ def test_metadata(runs):
     assert s["arch"]["precision"] == "f64" and s["counts"]["fluid"] == 200
     assert {"advect", "neighbours", "stencils", "ppe", "project", "output"} == set(s["timings_s"])
     assert s["started"] <= s["ended"] and s["checkpoint"]["step"] == 40
+    # the device is on record, and first in the log: the CPU's model here
+    from taichi_fpm.solver import backend, device
+    assert s["arch"] == backend.current().record()
+    assert s["arch"]["device"] == device.cpu_model() and s["arch"]["device_kind"] == "cpu"
+    first = (a / "log.txt").read_text().splitlines()[0]
+    assert first == backend.current().describe() and device.cpu_model() in first
 
 
 def test_existing_run_is_not_overwritten(runs, tmp_path, capsys):

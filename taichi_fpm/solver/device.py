@@ -184,7 +184,8 @@ def main(argv) -> int:
             return 0
         d = {"vulkan": _vulkan, "cuda": _cuda}[api]()
     except KeyError:
-        print(f"unknown api {api!r}: expected vulkan or cuda")
+        err = f"unknown api {api!r}: expected vulkan or cuda"
+        print(err if text else json.dumps({"error": err}))
         return 2
     except (OSError, RuntimeError, AttributeError) as e:
         err = f"no {api} device: {e}"

@@ -1,0 +1,60 @@
+"""The device a run used is named (solver/device.py): the CPU model here (conftest started
+Taichi on the CPU), a failed driver query names no device and never raises, and the run
+folder records it (tests/test_outputs.py checks the log and summary.json of a CPU run;
+tests/test_vulkan.py those of a Vulkan run)."""
+import taichi as ti
+
+from taichi_fpm.solver import backend, device
+
+
+def test_the_cpu_backend_names_the_cpu_model_and_threads():
+    be = backend.current()
+    assert be.device_kind == "cpu" and be.device == device.cpu_model() != ""
+    n = ti.lang.impl.current_cfg().cpu_max_num_threads
+    assert be.device_detail == f"the CPU, {n} thread{'s' if n != 1 else ''}"
+    assert be.describe().startswith(f"taichi arch {be.arch} on {be.device}, the CPU")
+    assert be.record() == {"requested": "cpu", "arch": be.arch, "precision": "f64",
+                           "device": be.device, "device_kind": "cpu",
+                           "device_detail": be.device_detail}
+
+
+def test_the_cpu_model_is_the_one_in_proc_cpuinfo():
+    try:
+        text = open("/proc/cpuinfo", encoding="utf-8").read()
+    except OSError:
+        return                                    # not Linux: platform's name is used
+    names = [ln.split(":", 1)[1].strip() for ln in text.splitlines()
+             if ln.lower().startswith(("model name", "hardware", "cpu model"))]
+    if names:
+        assert device.cpu_model() == names[0]
+
+
+def test_a_device_query_that_fails_names_no_device_and_says_why(monkeypatch):
+    # no Vulkan driver to be found: the loader's instance fails (or there is no loader)
+    monkeypatch.setenv("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+    d = device.query("vulkan")
+    assert d.kind == "unknown" and d.name == "unknown device"
+    assert "no vulkan device" in d.detail and ("ICD" in d.detail or "libvulkan" in d.detail)
+    bad = device.query("metal")
+    assert bad.kind == "unknown" and "unknown api 'metal'" in bad.detail
+
+
+def test_a_software_device_says_it_is_not_a_gpu():
+    d = device.Device("llvmpipe (LLVM 15.0.6, 256 bits)", "software",
+                      "a software Vulkan 1.3 device on the CPU, not a GPU")
+    assert d.describe() == ("llvmpipe (LLVM 15.0.6, 256 bits), a software Vulkan 1.3 device "
+                            "on the CPU, not a GPU")
+
+
+def test_taichis_pick_rule_for_vulkan_devices(monkeypatch):
+    """The device Taichi 1.7.4 takes: TI_VISIBLE_DEVICE if it is usable, else the first of the
+    highest scores (a discrete GPU over lavapipe)."""
+    devs = [{"name": "llvmpipe", "type": "CPU", "api": "1.3", "score": 1400},
+            {"name": "GPU A", "type": "discrete GPU", "api": "1.3", "score": 2400},
+            {"name": "GPU B", "type": "discrete GPU", "api": "1.3", "score": 2400}]
+    monkeypatch.delenv("TI_VISIBLE_DEVICE", raising=False)
+    assert device.vulkan_pick(devs)["name"] == "GPU A"
+    monkeypatch.setenv("TI_VISIBLE_DEVICE", "0")
+    assert device.vulkan_pick(devs)["name"] == "llvmpipe"
+    monkeypatch.setenv("TI_VISIBLE_DEVICE", "7")           # not a device: the rule again
+    assert device.vulkan_pick(devs)["name"] == "GPU A"
