@@ -58,6 +58,11 @@ ROLL_SETS = TANK_SETS + [
     "output.pressure_points=[[0.2, 0.05]]"]
 
 
+#: particles and grid cells of the child's kernel sets: the largest case is the dam break
+#: (708 particles; its grid, open top included, 16 x 57 cells)
+CAPACITY = (1000, 4000)
+
+
 def _precision() -> str:
     from taichi_fpm.solver import backend
     return backend.current().precision
@@ -168,6 +173,11 @@ def main(argv) -> int:
         report["unavailable"] = str(e.__cause__ or e)     # Taichi's words
         _write(out / "report.json", report)
         return 3
+    # one kernel set per dimension for every case, as conftest does (a set compiles for its
+    # field shapes: the dam break's 708 particles would not fit the tank's 428)
+    from taichi_fpm.solver import pool
+    pool.reserve(2, *CAPACITY)
+    pool.reserve(3, *CAPACITY)
     report["backend"] = be.record()
     _write(out / "report.json", report)   # Vulkan has started
     for name in names:

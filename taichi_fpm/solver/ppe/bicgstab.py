@@ -8,7 +8,9 @@ itself is plain BiCGSTAB and the residual is that of the scaled system.
 One iteration is five kernels (two operator applications, three vector updates, the dot
 products fused into them); the scalars (rho, alpha, omega, the dots) live in a field, and the
 host reads the residual only every ``check_every`` iterations.  Dot products are summed per
-block of rows and then in block order, so a solve gives the same bits on every run.
+block of rows and then in block order, so a solve gives the same bits on every run.  The sums
+and scalars are in the accumulation precision (``Fields.acc``: f64, also in an f32 run, but
+on Vulkan), the vectors and their updates in the working precision.
 """
 import math
 from dataclasses import dataclass
@@ -80,6 +82,12 @@ class BiCGSTAB:
         return ti.cast(x, self.f.acc)
 
     @ti.func
+    def narrow(self, x):
+        """A scalar (alpha, omega, beta) in the working precision for the vector updates:
+        vectors are updated in their own precision, only sums are wide."""
+        return ti.cast(x, float)
+
+    @ti.func
     def total(self, c: ti.template(), slot: ti.template()):
         ti.loop_config(serialize=True)
         s = self.zero()
@@ -125,7 +133,7 @@ class BiCGSTAB:
         """alpha = rho / r0.v, s = r - alpha v"""
         alpha = 0.0
         if self.sc[R0V] != 0.0:
-            alpha = self.sc[RHO] / self.sc[R0V]
+            alpha = self.narrow(self.sc[RHO] / self.sc[R0V])
         else:
             self.sc[BREAK] = 1.0
         self.sc[ALPHA] = alpha
@@ -153,11 +161,11 @@ class BiCGSTAB:
         """omega = t.s / t.t, x += alpha p + omega s, r = s - omega t, rho' = r0.r, r.r"""
         omega = 0.0
         if self.sc[TT] > 0.0:
-            omega = self.sc[TS] / self.sc[TT]
+            omega = self.narrow(self.sc[TS] / self.sc[TT])
         if omega == 0.0:
             self.sc[BREAK] = 1.0
         self.sc[OMEGA] = omega
-        alpha = self.sc[ALPHA]
+        alpha = self.narrow(self.sc[ALPHA])
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
             rn, rr = self.zero(), self.zero()
@@ -177,10 +185,11 @@ class BiCGSTAB:
         """beta = (rho'/rho)(alpha/omega), p = r + beta (p - omega v)"""
         beta = 0.0
         if self.sc[RHO] != 0.0 and self.sc[OMEGA] != 0.0:
-            beta = (self.sc[RHO_NEW] / self.sc[RHO]) * (self.sc[ALPHA] / self.sc[OMEGA])
+            beta = self.narrow((self.sc[RHO_NEW] / self.sc[RHO]) *
+                               (self.sc[ALPHA] / self.sc[OMEGA]))
         else:
             self.sc[BREAK] = 1.0
-        omega = self.sc[OMEGA]
+        omega = self.narrow(self.sc[OMEGA])
         self.sc[RHO] = self.sc[RHO_NEW]
         for i in range(self.f.n[None]):
             self.p[i] = self.r[i] + beta * (self.p[i] - omega * self.v[i])
