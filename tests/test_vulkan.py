@@ -10,7 +10,8 @@ No test needs a GPU: on a software device the same SPIR-V kernels, f32 arithmeti
 Vulkan-only paths run (accumulators in f32: no f64 on Vulkan, ``Fields.acc``).
 
 Tolerances, and why (measured on lavapipe, 2026-12-16, against the CPU in f64; CPU f32 gave
-the same differences to two digits, so they are f32's, not Vulkan's):
+differences of the same size, the dam break's tables to the digit and the tanks' within 30 %,
+so they are f32's, not Vulkan's):
 
 - hydrostatic tanks (20 steps of 5 ms): pressure RMS difference 1e-5 rho g h, max speed
   1e-5 m/s, positions 1e-6 m.  f32 carries 6e-8 relative; the pressure solve stops at a
