@@ -3,8 +3,8 @@ name the device it runs on (:mod:`.device`), so that a software Vulkan device is
 for a GPU.
 
 ``gpu`` tries CUDA, then Vulkan on a GPU (not a software Vulkan device such as lavapipe), then
-falls back to the CPU with one line saying so.  We never pass ``ti.gpu``: on a machine without a GPU it crashed the process while probing OpenGL
-(docs/method.md §8).
+falls back to the CPU with one line saying so.  We never pass ``ti.gpu``: on a machine without
+a GPU it crashed the process while probing OpenGL (docs/method.md §8).
 """
 from __future__ import annotations
 
@@ -118,8 +118,8 @@ def init(arch: str = "cpu", precision: str = "f64", cache_dir: str | None = None
             ti.reset()
             raise BackendError(
                 f"--arch {arch}: Taichi cannot start its {arch} backend on this machine ({e}); "
-                "--arch gpu tries CUDA, then Vulkan, then runs on the CPU; --arch cpu runs "
-                "there") from e
+                "--arch gpu tries CUDA, then Vulkan on a GPU, then runs on the CPU; --arch cpu "
+                "runs there") from e
     else:  # gpu: CUDA, then Vulkan on a GPU, else CPU
         got, why = None, "no usable GPU backend (CUDA, Vulkan)"
         for cand in (ti.cuda, ti.vulkan):
