@@ -10,10 +10,9 @@ not start ({"unavailable": reason}, exit 3).  One child process for all cases: o
 and one compilation of each kernel set (2D, 3D).
 
 A software Vulkan device (lavapipe) runs a kernel launch in about a millisecond whatever the
-particle count (Taichi's SPIR-V range loops run a fixed grid of threads, a hundred
-thousand or so, over whatever the particle count; a CPU emulating them pays for each), so a
-step of ~150 launches costs ~0.2 s: the cases are sized by their number of steps, not
-particles.  dt_max is raised above the scenes' 1 ms where Eqs. 30-31 allow it (both backends
+particle count (a range loop with runtime bounds runs on a fixed grid of 131,072 threads,
+each of which a CPU emulating them pays for; docs/method.md §8.7), so a step of ~150
+launches costs ~0.25 s: the cases are sized by their number of steps, not particles.  dt_max is raised above the scenes' 1 ms where Eqs. 30-31 allow it (both backends
 run the same scene).
 """
 from __future__ import annotations
@@ -31,7 +30,7 @@ TANK3D = str(ROOT / "scenes" / "hydrostatic_tank_3d.yaml")
 DAM = str(ROOT / "scenes" / "dam_break_2d.yaml")
 
 #: the hydrostatic tanks: 20 steps of 5 ms (water at rest has no CFL limit; Eq. 31 allows
-#: 12 ms in 2D at dx = 20 mm).  The 3D tank is test_solver_3d's (6 x 10 x 5 fluid).
+#: 12 ms in 2D at dx = 20 mm).  The 3D tank is test_solver_3d's (10 x 6 x 5 fluid).
 TANK_STEPS = 20
 TANK_SETS = ["discretisation.dx=0.02", "time.dt_max=0.005"]
 TANK3D_SETS = ["discretisation.dx=0.02", "container.upper=[0.2, 0.12, 0.16]",
