@@ -11,7 +11,9 @@ One iteration is five kernels (two operator applications, three vector updates, 
 products fused into them) and, preconditioned, two applications of M; the scalars (rho,
 alpha, omega, the dots) live in a field, and the host reads the residual only every
 ``check_every`` iterations.  Dot products are summed per block of rows and then in block
-order, so a solve gives the same bits on every run.
+order, so a solve gives the same bits on every run.  The sums and scalars are in the
+accumulation precision (``Fields.acc``: f64, also in an f32 run, but on Vulkan), the vectors
+and their updates in the working precision.
 """
 import math
 from dataclasses import dataclass
@@ -73,9 +75,25 @@ class BiCGSTAB:
         return (self.f.n[None] + self.f.block - 1) // self.f.block
 
     @ti.func
+    def zero(self):
+        """0 in the accumulation precision (f64 also in an f32 run, but on Vulkan)."""
+        return ti.cast(0.0, self.f.acc)
+
+    @ti.func
+    def wide(self, x):
+        """A term of a sum in the accumulation precision (the product too, not just the sum)."""
+        return ti.cast(x, self.f.acc)
+
+    @ti.func
+    def narrow(self, x):
+        """A scalar (alpha, omega, beta) in the working precision for the vector updates:
+        vectors are updated in their own precision, only sums are wide."""
+        return ti.cast(x, float)
+
+    @ti.func
     def total(self, c: ti.template(), slot: ti.template()):
         ti.loop_config(serialize=True)
-        s = 0.0
+        s = self.zero()
         for b in range(self.blocks()):
             s += self.f.partials[b, c]
         self.sc[slot] = s
@@ -86,14 +104,14 @@ class BiCGSTAB:
         self.sc[BREAK] = 0.0
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            rr, bb = 0.0, 0.0
+            rr, bb = self.zero(), self.zero()
             for i in range(lo, hi):
                 ri = self.b[i] - self.apply(self.x, i)
                 self.r[i] = ri
                 self.r0[i] = ri
                 self.p[i] = ri
-                rr += ri * ri
-                bb += self.b[i] * self.b[i]
+                rr += self.wide(ri) * ri
+                bb += self.wide(self.b[i]) * self.b[i]
             self.f.partials[b, 0] = rr
             self.f.partials[b, 1] = bb
         self.total(0, RHO)
@@ -105,11 +123,11 @@ class BiCGSTAB:
         """v = A ph (ph = M^-1 p), r0.v"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            s = 0.0
+            s = self.zero()
             for i in range(lo, hi):
                 vi = self.apply(ph, i)
                 self.v[i] = vi
-                s += self.r0[i] * vi
+                s += self.wide(self.r0[i]) * vi
             self.f.partials[b, 0] = s
         self.total(0, R0V)
 
@@ -118,7 +136,7 @@ class BiCGSTAB:
         """alpha = rho / r0.v, s = r - alpha v"""
         alpha = 0.0
         if self.sc[R0V] != 0.0:
-            alpha = self.sc[RHO] / self.sc[R0V]
+            alpha = self.narrow(self.sc[RHO] / self.sc[R0V])
         else:
             self.sc[BREAK] = 1.0
         self.sc[ALPHA] = alpha
@@ -130,12 +148,12 @@ class BiCGSTAB:
         """t = A sh (sh = M^-1 s), t.s, t.t"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            ts, tt = 0.0, 0.0
+            ts, tt = self.zero(), self.zero()
             for i in range(lo, hi):
                 ti_ = self.apply(sh, i)
                 self.t[i] = ti_
-                ts += ti_ * self.s[i]
-                tt += ti_ * ti_
+                ts += self.wide(ti_) * self.s[i]
+                tt += self.wide(ti_) * ti_
             self.f.partials[b, 0] = ts
             self.f.partials[b, 1] = tt
         self.total(0, TS)
@@ -146,20 +164,20 @@ class BiCGSTAB:
         """omega = t.s / t.t, x += alpha ph + omega sh, r = s - omega t, rho' = r0.r, r.r"""
         omega = 0.0
         if self.sc[TT] > 0.0:
-            omega = self.sc[TS] / self.sc[TT]
+            omega = self.narrow(self.sc[TS] / self.sc[TT])
         if omega == 0.0:
             self.sc[BREAK] = 1.0
         self.sc[OMEGA] = omega
-        alpha = self.sc[ALPHA]
+        alpha = self.narrow(self.sc[ALPHA])
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
-            rn, rr = 0.0, 0.0
+            rn, rr = self.zero(), self.zero()
             for i in range(lo, hi):
                 self.x[i] += alpha * ph[i] + omega * sh[i]
                 ri = self.s[i] - omega * self.t[i]
                 self.r[i] = ri
-                rn += self.r0[i] * ri
-                rr += ri * ri
+                rn += self.wide(self.r0[i]) * ri
+                rr += self.wide(ri) * ri
             self.f.partials[b, 0] = rn
             self.f.partials[b, 1] = rr
         self.total(0, RHO_NEW)
@@ -170,10 +188,11 @@ class BiCGSTAB:
         """beta = (rho'/rho)(alpha/omega), p = r + beta (p - omega v)"""
         beta = 0.0
         if self.sc[RHO] != 0.0 and self.sc[OMEGA] != 0.0:
-            beta = (self.sc[RHO_NEW] / self.sc[RHO]) * (self.sc[ALPHA] / self.sc[OMEGA])
+            beta = self.narrow((self.sc[RHO_NEW] / self.sc[RHO]) *
+                               (self.sc[ALPHA] / self.sc[OMEGA]))
         else:
             self.sc[BREAK] = 1.0
-        omega = self.sc[OMEGA]
+        omega = self.narrow(self.sc[OMEGA])
         self.sc[RHO] = self.sc[RHO_NEW]
         for i in range(self.f.n[None]):
             self.p[i] = self.r[i] + beta * (self.p[i] - omega * self.v[i])
