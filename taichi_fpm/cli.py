@@ -134,16 +134,38 @@ def cmd_validate(args) -> int:
 
 # -- sweep --------------------------------------------------------------------------------------
 def cmd_sweep(args) -> int:
-    from .cases.sweep import SweepError, run_sweep
-    swept = [s for s in args.set if ":" in s.split("=", 1)[-1] or "," in s.split("=", 1)[-1]]
-    if not swept:
-        _err("sweep: give one --set KEY=A:B:N (or KEY=V1,V2,...) to sweep")
+    from .cases.sweep import PoolError, SweepError, resume_sweep, run_sweep
+    pool = dict(scheduler=args.scheduler, threads=args.threads, gather=args.gather)
+    if args.threads is not None and args.threads < 1 or args.jobs < 1:
+        _err("sweep: --jobs and --threads must be at least 1")
         return 2
-    fixed = [s for s in args.set if s is not swept[0]]
+    if args.gather and not args.scheduler:
+        _err("sweep: --gather goes with --scheduler (a local sweep writes its runs in place)")
+        return 2
     try:
+        if args.resume:
+            fixed = list(args.set or [])
+            given = {"scene": str(Path(args.scene).resolve()) if args.scene else None,
+                     "end_time": args.end_time, "arch": args.arch,
+                     "video": True if args.video else None}
+            if fixed:
+                raise SweepError("--resume takes the sweep's --set values from its sweep.json: "
+                                 "leave them out")
+            if args.out and Path(args.out) != Path(args.resume):
+                raise SweepError("--resume names the sweep folder: leave out --out")
+            if args.overwrite:
+                raise SweepError("--resume finishes a sweep, --overwrite replaces it: choose one")
+            return resume_sweep(Path(args.resume), args.jobs, given=given, **pool)
+        swept = [s for s in args.set or []
+                 if ":" in s.split("=", 1)[-1] or "," in s.split("=", 1)[-1]]
+        if not args.scene or not swept:
+            _err("sweep: give a SCENE and one --set KEY=A:B:N (or KEY=V1,V2,...) to sweep, "
+                 "or --resume SWEEP_DIR")
+            return 2
+        fixed = [s for s in args.set if s is not swept[0]]
         return run_sweep(args.scene, swept[0], fixed, args.out, args.jobs, args.end_time,
-                         args.video, args.overwrite, args.arch)
-    except SweepError as e:
+                         args.video, args.overwrite, args.arch or "cpu", **pool)
+    except (SweepError, PoolError) as e:
         _err(str(e))
         return 2
 
@@ -215,17 +237,33 @@ def _parser() -> argparse.ArgumentParser:
                    help="do not run: evaluate the run already in the run folder (--out)")
     p.set_defaults(func=cmd_validate)
 
-    p = sub.add_parser("sweep", help="run a scene for each value of one key, in parallel")
-    p.add_argument("scene", help="scene YAML file")
-    p.add_argument("--set", action="append", metavar="KEY=A:B:N", required=True,
+    p = sub.add_parser("sweep", help="run a scene for each value of one key, in parallel "
+                       "(local processes, or a Dask cluster)")
+    p.add_argument("scene", nargs="?", help="scene YAML file (not with --resume)")
+    p.add_argument("--set", action="append", metavar="KEY=A:B:N",
                    help="the first --set with A:B:N (N values from A to B) or V1,V2,... is "
                         "swept; further ones are fixed overrides")
-    p.add_argument("--jobs", type=int, default=2, help="runs at a time (default 2)")
-    p.add_argument("--out", metavar="DIR", help="sweep folder (default renders/<name>_sweep)")
+    p.add_argument("--jobs", type=int, default=2, help="runs at a time (default 2); with "
+                   "--scheduler local the LocalCluster's workers; with a scheduler's address "
+                   "the cluster decides")
+    p.add_argument("--out", metavar="DIR", help="sweep folder (default renders/<name>_sweep); "
+                   "with --scheduler, a path the workers see (a shared file system), else the "
+                   "runs are gathered back")
     p.add_argument("--end-time", type=float, metavar="T", help="simulated end time, s")
-    p.add_argument("--arch", choices=ARCHES, default="cpu")
+    p.add_argument("--arch", choices=ARCHES + ("auto",), help="Taichi backend of every run "
+                   "(default cpu); auto: gpu on a worker with a GPU, cpu elsewhere")
     p.add_argument("--video", action="store_true", help="write each run's MP4")
     p.add_argument("--overwrite", action="store_true", help="replace earlier runs")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask scheduler at "
+                   "ADDRESS (tcp://host:8786), or 'local' for a LocalCluster of --jobs "
+                   "single-thread process workers; needs dask[distributed] (the 'cluster' extra)")
+    p.add_argument("--threads", type=int, metavar="K", help="kernel threads of each run "
+                   "(default TAICHI_FPM_THREADS, else each node's cores over the runs it holds)")
+    p.add_argument("--gather", action="store_true", help="with --scheduler: the workers do not "
+                   "see --out; each run is written on its worker and sent back when it ends "
+                   "(found out by itself when no worker sees --out)")
+    p.add_argument("--resume", metavar="SWEEP_DIR", help="finish the sweep in SWEEP_DIR: run "
+                   "only the runs that did not finish, from their checkpoints")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("sweep-report", help="one table and run-up plot from several sweep "

@@ -15,23 +15,29 @@ from __future__ import annotations
 import csv
 import json
 import os
-import subprocess
-import sys
-import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from ..runs.folder import prepare_folder
 from ..runs.probe_log import read_probes
 from ..scene import load_scene
 from ..setup import fluid_height
 from .data import solitary_speed
 from .metrics import crest_speed, crest_time, runup_errors
 from .plots import plot_runup
+from .sweep_drive import SWEEP_LOG, drive
+from .sweep_pools import DaskPool, PoolError, make_pool
+from .sweep_task import RunSpec, with_files
 
 
 class SweepError(ValueError):
     pass
+
+
+__all__ = ["SweepError", "PoolError", "parse_range", "summarise", "run_sweep", "resume_sweep",
+           "report_sweeps"]
 
 
 def parse_range(text: str) -> tuple[str, list[float]]:
@@ -59,7 +65,9 @@ def summarise(run_dir: Path, scene) -> dict:
     out = {}
     try:
         s = json.loads((run_dir / "summary.json").read_text())
-        out.update(status=s.get("status"), t_end=s.get("t"), wall_s=s.get("wall_s"))
+        out.update(status=s.get("status"), t_end=s.get("t"))
+        if s.get("status") != "finished" and s.get("message"):
+            out["reason"] = s["message"]
     except (OSError, ValueError):
         out.update(status="no summary")
     try:
@@ -86,55 +94,173 @@ def summarise(run_dir: Path, scene) -> dict:
     return out
 
 
+@dataclass
+class Sweep:
+    """What a sweep runs (its ``sweep.json``): the scene, the swept key and its values, the
+    fixed overrides, the end time, video and arch of every run, and where the runs go."""
+    scene: str
+    key: str
+    values: list
+    fixed: list
+    out: Path
+    end_time: float | None = None
+    video: bool = False
+    arch: str = "cpu"
+
+    def definition(self) -> dict:
+        return {"scene": self.scene, "key": self.key, "values": self.values,
+                "fixed": self.fixed, "end_time": self.end_time, "video": self.video,
+                "arch": self.arch}
+
+    def folder(self, i: int) -> Path:
+        return self.out / f"run_{i:02d}"
+
+    def scene_of(self, i: int):
+        return load_scene(self.scene, self.fixed + [f"{self.key}={self.values[i]!r}"])
+
+    def spec(self, i: int, threads: int | None) -> RunSpec:
+        return RunSpec(index=i, key=self.key, value=self.values[i], scene=self.scene,
+                       fixed=tuple(self.fixed), folder=str(self.folder(i).resolve()),
+                       end_time=self.end_time, video=self.video, arch=self.arch, threads=threads)
+
+    def status(self, i: int) -> str | None:
+        try:
+            return json.loads((self.folder(i) / "summary.json").read_text()).get("status")
+        except (OSError, ValueError, AttributeError):
+            return None
+
+
 def run_sweep(scene_path: str, sweep: str, fixed: list[str], out: Path | None = None,
               jobs: int = 2, end_time: float | None = None, video: bool = False,
-              overwrite: bool = False, arch: str = "cpu", echo=print) -> int:
+              overwrite: bool = False, arch: str = "cpu", echo=print, *,
+              scheduler: str | None = None, threads: int | None = None,
+              gather: bool = False) -> int:
+    """Run ``scene_path`` once for each value of ``sweep`` (``key=a:b:n``) into ``out``.
+    ``scheduler``: None for the local pool (``jobs`` at a time), a Dask scheduler's address,
+    or ``local`` for a LocalCluster of ``jobs`` workers.  Returns 0 (all finished), 1 (some
+    did not) or 130 (interrupted: :func:`resume_sweep` finishes it)."""
     key, values = parse_range(sweep)
-    scene = load_scene(scene_path, fixed + [f"{key}={values[0]!r}"])  # validates the key
+    load_scene(scene_path, fixed + [f"{key}={values[0]!r}"])  # validates the key, then each value
     for v in values[1:]:
         load_scene(scene_path, fixed + [f"{key}={v!r}"])
-    out = Path(out) if out else Path("renders") / f"{scene.name}_sweep"
-    out.mkdir(parents=True, exist_ok=True)
-    jobs = max(1, int(jobs))
-    env = dict(os.environ)
-    env.setdefault("TAICHI_FPM_THREADS", str(max(1, (os.cpu_count() or 2) // jobs)))
-    if not overwrite and any(out.glob("run_*/summary.json")):
-        raise SweepError(f"{out} already holds a sweep's runs: give --overwrite to replace them "
-                         f"or --out another folder")
-    (out / "sweep.json").write_text(json.dumps(
-        {"scene": str(Path(scene_path).resolve()), "key": key, "values": values,
-         "fixed": fixed}, indent=1))
-    pending = list(enumerate(values))
-    running: list = []
-    done: dict = {}
-    t0 = time.perf_counter()
-    while pending or running:
-        while pending and len(running) < jobs:
-            i, v = pending.pop(0)
-            folder = out / f"run_{i:02d}"
-            cmd = [sys.executable, "-m", "taichi_fpm.cli", "run", str(scene_path),
-                   *sum((["--set", s] for s in fixed), []), "--set", f"{key}={v!r}",
-                   "--out", str(folder), "--quiet", "--arch", arch]
-            cmd += [] if video else ["--no-video"]
-            cmd += ["--end-time", str(end_time)] if end_time else []
-            cmd += ["--overwrite"] if overwrite else []
-            log = open(out / f"run_{i:02d}.out", "w")
-            running.append((i, v, folder, subprocess.Popen(cmd, stdout=log, stderr=log, env=env),
-                            log))
-            echo(f"started run {i} ({key} = {v:g}) in {folder}")
-        time.sleep(1.0)
-        for item in list(running):
-            i, v, folder, proc, log = item
-            if proc.poll() is not None:
-                log.close()
-                running.remove(item)
-                done[i] = {"index": i, key: v, "exit_code": proc.returncode,
-                           **summarise(folder, load_scene(scene_path, fixed + [f"{key}={v!r}"]))}
-                echo(f"run {i} ({key} = {v:g}) ended: {done[i].get('status')} "
-                     f"({time.perf_counter() - t0:.0f} s)")
-    rows = [done[i] for i in sorted(done)]
-    _write_table(rows, key, out, echo)
-    return 0 if all(r["exit_code"] == 0 for r in rows) else 1
+    name = load_scene(scene_path, fixed + [f"{key}={values[0]!r}"]).name
+    out = Path(out) if out else Path("renders") / f"{name}_sweep"
+    sw = Sweep(str(Path(scene_path).resolve()), key, values, list(fixed), out, end_time,
+               bool(video), arch)
+    held = [p.name for p in sorted(out.glob("run_*")) if _holds_run(p)]
+    if held and not overwrite:
+        raise SweepError(f"{out} already holds a sweep's runs ({', '.join(held[:3])}"
+                         f"{', ...' if len(held) > 3 else ''}): give --resume {out} to finish "
+                         f"it, --overwrite to replace them, or --out another folder")
+    pool = make_pool(scheduler, jobs, gather)    # bad input stops before anything is written
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for p in sorted(out.glob("run_*")):       # --overwrite: the earlier runs' files only
+            if p.is_dir():
+                prepare_folder(p, overwrite=True, resume=False)
+            elif p.suffix == ".out":
+                p.unlink()
+        for name in ("sweep.csv", "runup.png", SWEEP_LOG):
+            (out / name).unlink(missing_ok=True)
+        (out / "sweep.json").write_text(json.dumps(sw.definition(), indent=1))
+        return _execute(sw, list(range(len(values))), pool, _threads(threads), echo)
+    finally:
+        pool.close()
+
+
+def resume_sweep(out: Path, jobs: int = 2, echo=print, *, scheduler: str | None = None,
+                 threads: int | None = None, gather: bool = False, given: dict | None = None
+                 ) -> int:
+    """Finish the sweep in ``out``: run again only the runs that did not finish (from their
+    checkpoints where they have one).  ``given``: options of the command line that must agree
+    with the sweep's ``sweep.json``."""
+    out = Path(out)
+    try:
+        d = json.loads((out / "sweep.json").read_text())
+        sw = Sweep(d["scene"], d["key"], [float(v) for v in d["values"]], list(d["fixed"]), out,
+                   d.get("end_time"), bool(d.get("video", False)), d.get("arch", "cpu"))
+    except OSError as e:
+        raise SweepError(f"--resume {out}: no sweep there ({out / 'sweep.json'}: "
+                         f"{e.strerror})") from None
+    except (ValueError, KeyError, TypeError):
+        raise SweepError(f"--resume {out}: {out / 'sweep.json'} is not a sweep definition "
+                         f"(a JSON object with scene, key, values, fixed)") from None
+    for name, value in (given or {}).items():
+        if value is not None and value != getattr(sw, name):
+            raise SweepError(f"--resume {out}: the sweep ran with {name} = "
+                             f"{getattr(sw, name)!r}, not {value!r} (leave it out to continue "
+                             f"as it ran)")
+    todo = [i for i in range(len(sw.values)) if sw.status(i) != "finished"]
+    pool = make_pool(scheduler, jobs, gather)
+    try:
+        (out / "sweep.csv").unlink(missing_ok=True)
+        echo(f"resuming {out}: {len(sw.values) - len(todo)} of {len(sw.values)} runs finished, "
+             f"{len(todo)} to run")
+        return _execute(sw, todo, pool, _threads(threads), echo)
+    finally:
+        pool.close()
+
+
+def _holds_run(p: Path) -> bool:
+    return p.is_dir() and any((p / n).exists() for n in ("summary.json", "log.txt",
+                                                           "checkpoint.npz"))
+
+
+def _threads(threads: int | None) -> int | None:
+    """Kernel threads per run: the option, else TAICHI_FPM_THREADS, else None (each node's
+    usable cores over the runs it holds at a time)."""
+    env = os.environ.get("TAICHI_FPM_THREADS", "")
+    return threads or (int(env) if env.isdigit() and int(env) > 0 else None)
+
+
+def _execute(sw: Sweep, todo: list[int], pool, threads, echo) -> int:
+    """Run ``todo`` of ``sw`` on ``pool``, then write the table of every run of the sweep."""
+    log = open(sw.out / SWEEP_LOG, "a", encoding="utf-8")
+
+    def say(msg: str) -> None:      # the progress lines, also kept in the sweep folder
+        echo(msg)
+        log.write(msg + "\n")
+        log.flush()
+    try:
+        if isinstance(pool, DaskPool):
+            pool.decide_gather(sw.out / "sweep.json", say)
+        say(f"sweep of {len(todo)} runs of {Path(sw.scene).name} ({sw.key}), {pool.describe()}")
+        if isinstance(pool, DaskPool) and pool.dashboard():
+            say(f"Dask dashboard: {pool.dashboard()}")
+        specs = [sw.spec(i, threads) for i in todo]
+        if pool.gather:
+            text = Path(sw.scene).read_text(encoding="utf-8")
+            specs = [with_files(replace(s, gather=True, scene_text=text), sw.folder(s.index))
+                     for s in specs]
+        results, interrupted = drive(specs, pool, sw, say)
+        rows = [_row(sw, i, results.get(i)) for i in range(len(sw.values))]
+        _write_table(rows, sw.key, sw.out, say)
+        if interrupted:
+            left = sum(r.get("status") != "finished" for r in rows)
+            say(f"interrupted: {left} runs did not finish; continue with: taichi-fpm sweep "
+                f"--resume {sw.out}")
+            return 130
+        return 0 if all(r["exit_code"] == 0 for r in rows) else 1
+    finally:
+        log.close()
+
+
+def _row(sw: Sweep, i: int, result: dict | None) -> dict:
+    """One line of ``sweep.csv``, built the same way for a run done now, a run done before a
+    resume, and from any pool: the value, the exit code, what the run folder says."""
+    s = summarise(sw.folder(i), sw.scene_of(i))
+    if result is None:            # run before this command (resume) or never started
+        try:
+            rc = json.loads((sw.folder(i) / "summary.json").read_text())["exit_code"]
+        except (OSError, ValueError, KeyError):
+            rc = None
+        result = {"exit_code": rc}
+    row = {"index": i, sw.key: sw.values[i], "exit_code": result.get("exit_code"), **s}
+    if result.get("not_started"):
+        row["status"] = "not started"
+    elif result.get("error"):
+        row.update(status="failed", reason=result["error"])
+    return row
 
 
 def _write_table(rows, key, out: Path, echo) -> None:
