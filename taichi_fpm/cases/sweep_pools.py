@@ -16,7 +16,8 @@ import threading
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 
-from .sweep_task import TOPIC, RunDied, RunSpec, dask_task, execute, sees, usable_cores
+from .sweep_task import (TOPIC, RunDied, RunSpec, dask_task, execute, sees, usable_cores,
+                         workers_of)
 
 CONNECT_TIMEOUT_S = 20
 
@@ -116,14 +117,14 @@ class DaskPool:
     def dashboard(self) -> str | None:
         """The dashboard's address when the scheduler serves one (it needs bokeh)."""
         try:
-            if "dashboard" in self.client.scheduler_info(n_workers=0).get("services", {}):
+            if "dashboard" in self.client.scheduler_info().get("services", {}):
                 return self.client.dashboard_link
         except Exception:  # noqa: BLE001 - a dashboard is optional
             pass
         return None
 
     def describe(self) -> str:
-        info = self.client.scheduler_info(n_workers=-1)["workers"]
+        info = workers_of(self.client)
         where = "a LocalCluster" if self.cluster else f"the Dask scheduler at {self.address}"
         return (f"on {where}, {len(info)} workers, {sum(w.get('nthreads', 1) for w in info.values())} "
                 f"run slots ({'gathered back to this machine' if self.gather else 'written in place, a shared file system'})")
@@ -133,7 +134,7 @@ class DaskPool:
         ``sweep.json`` at the client's path (``--gather`` skips the question)."""
         if self.gather:
             return
-        if not self.client.scheduler_info(n_workers=-1)["workers"]:
+        if not workers_of(self.client):
             echo("waiting for a Dask worker to join ...")
             self.client.wait_for_workers(1)
         seen = self.client.run(sees, str(sweep_json), sweep_json.read_text(encoding="utf-8"))

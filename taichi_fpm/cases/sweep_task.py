@@ -201,6 +201,14 @@ def sees(path: str, text: str) -> bool:
         return False
 
 
+def workers_of(client) -> dict:
+    """{address: info} of every worker (recent clients list only five unless asked)."""
+    try:
+        return client.scheduler_info(n_workers=-1)["workers"]
+    except TypeError:             # distributed before n_workers: lists them all
+        return client.scheduler_info()["workers"]
+
+
 def dask_task(spec: RunSpec, sweep_id: str) -> dict:
     """The Dask task of one run: its attempt number (kept on the scheduler, so that a run is
     tried at most twice whatever the scheduler's ``allowed-failures``), the run slots of this
@@ -214,7 +222,7 @@ def dask_task(spec: RunSpec, sweep_id: str) -> dict:
     if attempt > MAX_ATTEMPTS:
         return {"index": spec.index, "worker": name, "attempt": attempt, "exit_code": None,
                 "lost": f"lost its worker or process {attempt - 1} times: not tried again"}
-    slots = sum(i.get("nthreads", 1) for i in c.scheduler_info(n_workers=-1)["workers"].values()
+    slots = sum(i.get("nthreads", 1) for i in workers_of(c).values()
                 if i.get("host") == w.ip) or 1
     stop_event = Event(f"{sweep_id}-stop", client=c)
     return execute(spec, attempt=attempt, slots=slots, worker=name,
