@@ -79,3 +79,48 @@ def test_sweep_refuses_a_folder_with_runs_unless_overwrite(tmp_path):
         run_sweep("scenes/solitary_wave.yaml", "motions[0].height_ratio=0.2,0.3", [],
                   out=tmp_path, echo=lambda *a: None)
     assert not (tmp_path / "sweep.json").exists()
+
+
+def test_a_run_that_failed_twice_is_reported_with_the_reason(tmp_path, monkeypatch):
+    """A pool's future that raises (a run whose worker died twice: Dask's KilledWorker) gives
+    a 'failed' row with the reason, and the other runs' rows as usual."""
+    import csv
+    import queue
+    from concurrent.futures import Future
+    from pathlib import Path
+    from taichi_fpm.cases import sweep as sweep_mod
+
+    class Pool:
+        gather = False
+
+        def __init__(self):
+            self.events = queue.Queue()
+
+        def describe(self):
+            return "a pool of the test"
+
+        def submit(self, spec):
+            f = Future()
+            if spec.index == 1:
+                f.set_exception(RuntimeError("KilledWorker: the workers died running it"))
+            else:
+                _fake_run(Path(spec.folder), 0.4, 1.0)
+                f.set_result({"index": spec.index, "exit_code": 0, "wall_s": 1.0, "worker": "w"})
+            return f
+
+        def interrupt(self):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(sweep_mod, "make_pool", lambda *a: Pool())
+    lines = []
+    rc = sweep_mod.run_sweep("scenes/solitary_wave.yaml", "motions[0].height_ratio=0.2,0.3",
+                             [], out=tmp_path, echo=lines.append)
+    assert rc == 1
+    rows = list(csv.DictReader(open(tmp_path / "sweep.csv")))
+    assert [r["status"] for r in rows] == ["finished", "failed"]
+    assert rows[1]["reason"] == "RuntimeError: KilledWorker: the workers died running it"
+    assert float(rows[0]["R_over_d"]) == pytest.approx(0.4)
+    assert any(ln.startswith("run 1 (") and "FAILED" in ln for ln in lines)

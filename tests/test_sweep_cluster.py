@@ -104,9 +104,9 @@ def test_a_cluster_sweep_writes_the_local_sweeps_table(local_sweep, cluster, tmp
     # sweep-report reads both alike (apart from the column naming the folder)
     for src, dst in ((out, tmp_path / "rep_dask"), (local_sweep, tmp_path / "rep_local")):
         report_sweeps([src], dst, echo=lambda *a: None)
-    strip = [ln.split(",", 1)[1] for ln in (tmp_path / "rep_dask" / "sweep.csv").read_text().splitlines()]
-    assert strip == [ln.split(",", 1)[1] for ln in
-                     (tmp_path / "rep_local" / "sweep.csv").read_text().splitlines()]
+    def table(d):
+        return [ln.split(",", 1)[1] for ln in (d / "sweep.csv").read_text().splitlines()]
+    assert table(tmp_path / "rep_dask") == table(tmp_path / "rep_local")
 
 
 def test_a_killed_worker_s_run_resumes_elsewhere(local_sweep, cluster, tmp_path):
@@ -188,6 +188,9 @@ def test_a_third_attempt_is_refused(cluster):
 
 def test_bad_scheduler_and_missing_dask_are_one_line_errors(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(sweep_pools, "CONNECT_TIMEOUT_S", 2)
+    assert cli.main(["sweep", *CLI_ARGS, "--scheduler", "nonsense",
+                     "--out", str(tmp_path / "a")]) == 2
+    assert "--scheduler nonsense: cannot reach" in capsys.readouterr().err
     assert cli.main(["sweep", *CLI_ARGS, "--scheduler", "tcp://127.0.0.1:9",
                      "--out", str(tmp_path / "a")]) == 2
     err = capsys.readouterr().err

@@ -1,14 +1,19 @@
-"""Parameter sweeps: one scene run for each value of a key, in parallel processes.
+"""Parameter sweeps: one scene run for each value of a key, each run a process of its own.
 
     taichi-fpm sweep scenes/solitary_wave.yaml --set motions[0].height_ratio=0.1:0.6:9
 
 runs nine solitary waves (H/d = 0.1, 0.1625, ..., 0.6) two at a time (``--jobs``), each in its
 own run folder under ``renders/<scene>_sweep/``, then writes ``sweep.csv`` (one row per run:
-the value, status, and what its probes give: the maximum run-up R/d, the crest at each gauge)
-and, when the swept key is a wave height ratio and the scene has a run-up probe,
+the value, exit code, status, and what its probes give: the maximum run-up R/d, the crest at
+each gauge) and, when the swept key is a wave height ratio and the scene has a run-up probe,
 ``runup.png`` with Chan & Street (1970) and Su & Mirie (1980) and the run-up error table.
 ``sweep.json`` records what the sweep runs; ``taichi-fpm sweep-report DIR... --out DIR``
 joins the runs of several sweep folders into one table and plot.
+
+Where the runs go is a pool (:mod:`.sweep_pools`): this machine's, or a Dask cluster's
+(``--scheduler``); either runs :func:`.sweep_task.execute` per run and :func:`.sweep_drive.drive`
+prints the progress, so the table is built here once, the same way for both.  Ctrl-C leaves a
+sweep that :func:`resume_sweep` finishes.
 """
 from __future__ import annotations
 

@@ -96,6 +96,10 @@ class DaskPool:
                     signal.signal(signal.SIGINT, old)
             address = self.cluster.scheduler_address
         try:
+            # checked first: a Client given a malformed address leaves the process's event
+            # loop unusable for the next Client (distributed 2026.11)
+            from distributed.comm import get_address_host_port
+            get_address_host_port(address)
             self.client = Client(address, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError, ValueError, TypeError) as e:
             self._close_cluster()
@@ -126,8 +130,10 @@ class DaskPool:
     def describe(self) -> str:
         info = workers_of(self.client)
         where = "a LocalCluster" if self.cluster else f"the Dask scheduler at {self.address}"
-        return (f"on {where}, {len(info)} workers, {sum(w.get('nthreads', 1) for w in info.values())} "
-                f"run slots ({'gathered back to this machine' if self.gather else 'written in place, a shared file system'})")
+        slots = sum(w.get("nthreads", 1) for w in info.values())
+        home = ("gathered back to this machine" if self.gather
+                else "written in place, a shared file system")
+        return f"on {where}, {len(info)} workers, {slots} run slots ({home})"
 
     def decide_gather(self, sweep_json, echo) -> None:
         """Shared file system or not: every worker is asked whether it sees the sweep's
@@ -160,8 +166,13 @@ class DaskPool:
         self._stop.set()
 
     def close(self) -> None:
+        from distributed import Variable
         try:
             self.client.unsubscribe_topic(TOPIC)
+            for f in self._futures:     # the attempt counters would outlive the sweep
+                Variable(f"{self.sweep_id}-attempts-{int(f.key.rsplit('-', 1)[1])}",
+                         client=self.client).delete()
+            self._stop.clear()
             self.client.close()
         finally:
             self._close_cluster()
