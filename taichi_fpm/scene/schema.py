@@ -287,7 +287,9 @@ class Output:
                            "and a .pvd index for ParaView), npz (compressed numpy)")
     checkpoint_interval: float = key(0.1, kind="float", nonneg=True, unit="s",
                                      doc="simulated time between checkpoints (the full state, "
-                                         "for --resume); 0: only at the end and on Ctrl-C")
+                                         "for --resume, and where a sweep's run continues "
+                                         "after its worker died); 0: only at the end and on "
+                                         "Ctrl-C")
 
 
 @dataclass
