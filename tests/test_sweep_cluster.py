@@ -97,8 +97,8 @@ def test_a_cluster_sweep_writes_the_local_sweeps_table(local_sweep, cluster, tmp
         end = [ln for ln in lines if ln.startswith(f"run {i} (") and " finished on " in ln]
         assert len(start) == 1 and len(end) == 1, lines
         assert any(w in start[0] for w in workers) and "1 thread" in start[0]
-        assert " s (exit 0) [" in end[0]
-    assert any(ln.endswith("[3 done, 0 running, 0 queued]") for ln in lines)
+        assert " s (exit 0) at " in end[0]
+    assert any(ln.endswith(" s [3 done, 0 running, 0 queued]") for ln in lines)
     log = (out / "sweep.log").read_text()                 # the progress, kept with the runs
     assert all(ln in log for ln in lines if ln.startswith("run "))
     # sweep-report reads both alike (apart from the column naming the folder)

@@ -4,6 +4,7 @@ gathered folders home, and turn Ctrl-C into a stop that leaves a sweep to resume
 from __future__ import annotations
 
 import queue
+import time
 from pathlib import Path
 
 from .sweep_task import unpack
@@ -22,10 +23,11 @@ def drive(specs, pool, sw, say) -> tuple[dict, bool]:
     for s in specs:
         pool.submit(s).add_done_callback(lambda f, i=s.index: events.put(("done", i, f)))
     queued, running, results = set(labels), {}, {}
-    interrupted, waited = False, 0.0
+    interrupted, waited, t0 = False, 0.0, time.perf_counter()
 
-    def counts() -> str:
-        return f"[{len(results)} done, {len(running)} running, {len(queued)} queued]"
+    def counts() -> str:          # with the time into the sweep: the pool's overhead shows
+        return (f"at {time.perf_counter() - t0:.0f} s [{len(results)} done, {len(running)} "
+                f"running, {len(queued)} queued]")
 
     def started(ev) -> None:
         i = ev["index"]
