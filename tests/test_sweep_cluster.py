@@ -1,5 +1,5 @@
 """Sweeps on a Dask cluster (``taichi-fpm sweep --scheduler``): the same table as the local
-pool, a worker killed mid-run, Ctrl-C on the client and ``--resume`` (with the results
+pool with a worker killed mid-run, Ctrl-C on the client and ``--resume`` (with the results
 gathered back).
 
 Every sweep here is the same three coarse solitary waves (dx = 3 cm, 861 particles, to 0.12 s,
@@ -68,9 +68,10 @@ def gone(p: psutil.Process) -> bool:
 
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory):
-    """The reference: the local pool, two runs at a time."""
+    """The reference: the local pool, one run at a time (so that one run, not two at once,
+    builds the kernel cache that the later runs read)."""
     out = tmp_path_factory.mktemp("local")
-    assert sweep(out, jobs=2) == 0
+    assert sweep(out, jobs=1) == 0
     return out
 
 
@@ -84,32 +85,13 @@ def cluster():
     c.close()
 
 
-def test_a_cluster_sweep_writes_the_local_sweeps_table(local_sweep, cluster, tmp_path):
-    lines = []
-    out = tmp_path / "dask"
-    assert sweep(out, lines, scheduler=cluster.scheduler_address) == 0
-    assert (out / "sweep.csv").read_bytes() == (local_sweep / "sweep.csv").read_bytes()
-    assert (out / "sweep.json").read_bytes() == (local_sweep / "sweep.json").read_bytes()
-    with Client(cluster.scheduler_address) as c:
-        workers = set(c.scheduler_info()["workers"])
-    for i in range(3):      # one start and one end line per run, naming the worker
-        start = [ln for ln in lines if ln.startswith(f"run {i} (") and " started" in ln]
-        end = [ln for ln in lines if ln.startswith(f"run {i} (") and " finished on " in ln]
-        assert len(start) == 1 and len(end) == 1, lines
-        assert any(w in start[0] for w in workers) and "1 thread" in start[0]
-        assert " s (exit 0) at " in end[0]
-    assert any(ln.endswith(" s [3 done, 0 running, 0 queued]") for ln in lines)
-    log = (out / "sweep.log").read_text()                 # the progress, kept with the runs
-    assert all(ln in log for ln in lines if ln.startswith("run "))
-    # sweep-report reads both alike (apart from the column naming the folder)
-    for src, dst in ((out, tmp_path / "rep_dask"), (local_sweep, tmp_path / "rep_local")):
-        report_sweeps([src], dst, echo=lambda *a: None)
-    def table(d):
-        return [ln.split(",", 1)[1] for ln in (d / "sweep.csv").read_text().splitlines()]
-    assert table(tmp_path / "rep_dask") == table(tmp_path / "rep_local")
-
-
-def test_a_killed_worker_s_run_resumes_elsewhere(local_sweep, cluster, tmp_path):
+def test_a_cluster_sweep_with_a_worker_killed_writes_the_local_sweeps_table(
+        local_sweep, cluster, tmp_path):
+    """Three runs on two single-thread process workers; the worker of run 1 is killed once
+    run 1 has a checkpoint.  Its run dies with it, is retried on a worker and resumed from the
+    checkpoint, and the sweep's table equals the local pool's byte for byte.  (One sweep for
+    both checks: each run costs ~4.5 s of kernel building, and the suite's budget is tight;
+    an undisturbed cluster sweep's table is compared in the Ctrl-C test below.)"""
     out = tmp_path / "killed"
     lines, rc = [], []
     t = threading.Thread(target=lambda: rc.append(
@@ -128,12 +110,28 @@ def test_a_killed_worker_s_run_resumes_elsewhere(local_sweep, cluster, tmp_path)
     t.join(timeout=240)
     assert not t.is_alive(), "the sweep did not finish after the worker was killed"
     assert rc == [0], lines
-    assert any(ln.startswith("run 1 (") and "again (attempt 2, from its checkpoint)" in ln
-               for ln in lines), lines
+    assert (out / "sweep.csv").read_bytes() == (local_sweep / "sweep.csv").read_bytes()
+    assert (out / "sweep.json").read_bytes() == (local_sweep / "sweep.json").read_bytes()
+    retry = [ln for ln in lines if ln.startswith("run 1 (") and " started again" in ln]
+    assert len(retry) == 1 and "(attempt 2, from its checkpoint)" in retry[0], lines
     assert "resumed from" in (folder / "log.txt").read_text()
     assert "# attempt 2 on " in (out / "run_01.out").read_text()
-    # resumed from the checkpoint bit for bit: the same table as runs never interrupted
-    assert (out / "sweep.csv").read_bytes() == (local_sweep / "sweep.csv").read_bytes()
+    for i in range(3):      # one start and one end line per run, naming the worker
+        start = [ln for ln in lines if ln.startswith(f"run {i} (") and " started on " in ln]
+        end = [ln for ln in lines if ln.startswith(f"run {i} (") and " finished on " in ln]
+        assert len(start) == 1 and len(end) == 1, lines
+        assert "tcp://127.0.0.1:" in start[0] and "1 thread" in start[0]
+        assert "tcp://127.0.0.1:" in end[0] and " s (exit 0) at " in end[0]
+    assert any(ln.endswith(" s [3 done, 0 running, 0 queued]") for ln in lines)
+    log = (out / "sweep.log").read_text()                 # the progress, kept with the runs
+    assert all(ln in log for ln in lines if ln.startswith("run "))
+    # sweep-report reads both alike (apart from the column naming the folder)
+    for src, dst in ((out, tmp_path / "rep_dask"), (local_sweep, tmp_path / "rep_local")):
+        report_sweeps([src], dst, echo=lambda *a: None)
+
+    def table(d):
+        return [ln.split(",", 1)[1] for ln in (d / "sweep.csv").read_text().splitlines()]
+    assert table(tmp_path / "rep_dask") == table(tmp_path / "rep_local")
 
 
 def test_ctrl_c_on_the_client_then_resume_runs_only_what_is_missing(local_sweep, cluster,
