@@ -28,8 +28,8 @@ pool.reserve(3, 20_000, 20_000)
 # pytest-xdist (--dist loadscope) hands out whole modules in collection order, so a heavy
 # module collected last runs alone at the end while the other worker idles. Start the
 # heaviest ones first (longest-first scheduling). Measured from a cold cache with
-# `pytest --durations=0`, 2026-12-16 (kernel sets shared): sweep_cluster 80 s (in subprocesses:
-# each of its ~14 runs spends ~4 s building its kernels), solver_3d 70 s, api 34, failures 21,
+# `pytest --durations=0`, 2026-12-16 (kernel sets shared): sweep_cluster 75 s (in subprocesses:
+# each of its 11 runs spends ~4 s building its kernels), solver_3d 70 s, api 34, failures 21,
 # mls 19, moving_walls 18, cli 16; every other module is under 10 s.
 HEAVY_FIRST = ("test_sweep_cluster", "test_solver_3d", "test_api", "test_failures", "test_mls",
                "test_moving_walls", "test_cli")
