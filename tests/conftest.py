@@ -34,8 +34,7 @@ pool.reserve(3, 20_000, 20_000)
 # test_vulkan first of all: its child process (the Vulkan cases, ~1-2 minutes on a software
 # device) then runs beside the rest of the suite.
 HEAVY_FIRST = ("test_vulkan", "test_sweep_cluster", "test_solver_3d", "test_api", "test_failures",
-               "test_mls",
-               "test_moving_walls", "test_cli")
+               "test_mls", "test_moving_walls", "test_cli")
 
 
 def pytest_collection_modifyitems(items):

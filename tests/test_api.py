@@ -134,14 +134,15 @@ def test_two_live_simulations_do_not_share_their_fields():
     for _ in range(5):
         a.step()
         b.step()
-    ref = fpm.Simulation(scene, log=lambda m: None)
-    for _ in range(5):
-        ref.step()
-    assert np.array_equal(a.state().by_id().p, ref.state().by_id().p)
-    assert not np.array_equal(a.state().by_id().p, b.state().by_id().p)
+    pa, pb = a.state().by_id().p, b.state().by_id().p
     a.close()
     with pytest.raises(fpm.SimulationError, match="closed"):
         a.step()
+    ref = fpm.Simulation(scene, log=lambda m: None)     # takes a's set: no third one
+    assert ref.kernels is a.kernels
+    for _ in range(5):
+        ref.step()
+    assert np.array_equal(pa, ref.state().by_id().p) and not np.array_equal(pa, pb)
 
 
 def readme_example() -> str:

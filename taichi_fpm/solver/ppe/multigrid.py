@@ -16,6 +16,8 @@ neighbour search (docs/method.md §1.7).
   derivatives, off-diagonals 3.6 times the diagonal) take l1-Jacobi sweeps instead: plain
   Jacobi does not contract on them (223 iterations instead of 15 on the dam break's first
   solve with Neumann walls).
+- The loops over a stencil's 3^d slots and a cell's 2^d children are runtime loops: unrolled,
+  the 3D kernels took minutes to compile.
 - Levels of more than MG_TAIL cells run in parallel kernels, one per sweep; the smaller ones
   below them (a few thousand unknowns in all) run their whole part of the cycle in one serial
   kernel, since on a CPU a kernel launch (20-40 us) costs more than their arithmetic.  On a GPU,
@@ -181,7 +183,7 @@ class CellMultigrid:
                         if self.live(j):
                             acc[self.slot(self.coords(self.f.mg_cell[j], 1) - vc)] += \
                                 self.f.c_row[i, k]
-            for o in ti.static(range(3 ** self.dim)):
+            for o in range(3 ** self.dim):
                 self.f.mg_A[off + c, o] = acc[o]
             self._set_inverse(off + c)
 
@@ -189,16 +191,16 @@ class CellMultigrid:
     def _assemble_cell(self, level, C):
         """Row C of level l + 1: the sum over the 2^d children of the cell."""
         fo, co = self.f.mg_offset[level], self.f.mg_offset[level + 1]
-        for o in ti.static(range(3 ** self.dim)):
+        for o in range(3 ** self.dim):
             self.f.mg_A[co + C, o] = 0.0
         vC = self.coords(C, level + 1)
-        for child in ti.static(range(2 ** self.dim)):
+        for child in range(2 ** self.dim):
             vc = 2 * vC
             for a in ti.static(range(self.dim)):
                 vc[a] += (child >> a) & 1
             if self.inside(vc, level):
                 c = self.linear(vc, level)
-                for o in ti.static(range(3 ** self.dim)):
+                for o in range(3 ** self.dim):
                     a = self.f.mg_A[fo + c, o]
                     if a != 0.0:
                         d = (vc + self.offset(o)) // 2 - vC
@@ -218,7 +220,7 @@ class CellMultigrid:
         centre = ti.static((3 ** self.dim - 1) // 2)
         d = self.f.mg_A[row, centre]
         l1 = 0.0
-        for o in ti.static(range(3 ** self.dim)):
+        for o in range(3 ** self.dim):
             l1 += ti.abs(self.f.mg_A[row, o])
         inv = 0.0
         if d > 0.0:
@@ -238,7 +240,7 @@ class CellMultigrid:
                 for j in range(m):
                     self.f.mg_lu[i, j] = 0.0
                 vi = self.coords(i, level)
-                for o in ti.static(range(3 ** self.dim)):
+                for o in range(3 ** self.dim):
                     vj = vi + self.offset(o)
                     if self.inside(vj, level):
                         self.f.mg_lu[i, self.linear(vj, level)] += self.f.mg_A[off + i, o]
@@ -292,7 +294,7 @@ class CellMultigrid:
         off = self.f.mg_offset[level]
         vc = self.coords(c, level)
         res = self.f.mg_b[off + c]
-        for o in ti.static(range(3 ** self.dim)):
+        for o in range(3 ** self.dim):
             a = self.f.mg_A[off + c, o]
             if a != 0.0:
                 res -= a * self._value(src, level, vc + self.offset(o), corr)
@@ -305,14 +307,14 @@ class CellMultigrid:
         fo, co = self.f.mg_offset[level], self.f.mg_offset[level + 1]
         vC = self.coords(C, level + 1)
         s = 0.0
-        for child in ti.static(range(2 ** self.dim)):
+        for child in range(2 ** self.dim):
             vc = 2 * vC
             for a in ti.static(range(self.dim)):
                 vc[a] += (child >> a) & 1
             if self.inside(vc, level):
                 c = self.linear(vc, level)
                 res = self.f.mg_b[fo + c]
-                for o in ti.static(range(3 ** self.dim)):
+                for o in range(3 ** self.dim):
                     a = self.f.mg_A[fo + c, o]
                     if a != 0.0:
                         res -= a * self.f.mg_y[fo + self.linear(vc + self.offset(o), level)]
