@@ -4,10 +4,13 @@ limits.  This module is the bottom of the package: it imports nothing of the pro
 
 # -- particle kinds ------------------------------------------------------------------------------
 # ESCAPED: fluid that left the cell grid or the flow (solver.max_speed); it is kept, frozen
-# where it left, counted, and takes no part in anything.
-FLUID, WALL, DUMMY, ESCAPED = 0, 1, 2, 3
-KINDS = (FLUID, WALL, DUMMY, ESCAPED)
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy", ESCAPED: "escaped"}
+# where it left, counted, and takes no part in anything.  MERGED: a fluid point merged into a
+# closer neighbour (docs/method.md §5): a free slot, out of the flow.  Every kind from ESCAPED
+# on is out of the flow (kernels test ``kind >= ESCAPED``).
+FLUID, WALL, DUMMY, ESCAPED, MERGED = 0, 1, 2, 3, 4
+KINDS = (FLUID, WALL, DUMMY, ESCAPED, MERGED)
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy", ESCAPED: "escaped",
+              MERGED: "merged"}
 
 # -- MLS stencils (docs/method.md §2) -------------------------------------------------------------
 STENCIL_QUADRATIC, STENCIL_LINEAR, STENCIL_NONE = 0, 1, 2
@@ -27,8 +30,8 @@ MG_COARSEST = 64             # cells of the coarsest grid, solved by a dense LU
 
 # -- slots of the per-step diagnostics field (Fields.diag) ------------------------------------------
 (D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, D_DRY, D_NAN,
- D_NAN_AT, D_SHIFT_MAX, D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED, D_UMAX_HELD,
- D_FREE_RATE) = range(17)
+ D_NAN_AT, D_SHIFT_MAX, D_MIN_GAP, D_FAST, D_FAST_AT, D_FAST_SPEED, D_UMAX_HELD,
+ D_FREE_RATE, D_FALLBACK_INTERIOR) = range(18)
 N_DIAG = 32
 
 # -- limits --------------------------------------------------------------------------------------

@@ -1,9 +1,11 @@
-"""Coarse 2D dam break (800 fluid particles, dx = 7.3 mm) over the collapse and the surge,
-t <= 0.2 s: the part of the case that runs stably today (docs/solver-notes.md).
+"""Coarse 2D dam break (800 fluid particles, dx = 7.3 mm) through the collapse, the surge, the
+far-wall impact (t = 0.27 s) and the run-up, to t = 0.6 s.
 
-Bounds: the issue's acceptance values (front RMS dT <= 0.25, residual height RMS <= 0.05),
-applied to the Martin & Moyce points this window covers (Z <= 2.78, tau <= 1.46).  Measured
-on 2026-12-14: front RMS 0.156, height RMS 0.029, max speed 2.40 m/s.
+Bounds: the case's acceptance values (front RMS dT <= 0.25, residual height RMS <= 0.05),
+applied to the Martin & Moyce points this window covers; no fluid faster than 3 sqrt(2 g H)
+(H the initial column height; real impact jets, about twice the surge speed, stay under it);
+no two fluid points closer than 0.05 dx; and few fluid points inside the water without a
+quadratic fit (each is a p = 0 row there).
 """
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ L, G = 0.146, 9.81
 
 @pytest.fixture(scope="module")
 def run():
-    sc = load_scene("scenes/dam_break_2d.yaml", ["discretisation.dx=0.0073", "time.end=0.2"])
+    sc = load_scene("scenes/dam_break_2d.yaml", ["discretisation.dx=0.0073", "time.end=0.6"])
     sim = Simulation(sc, log=lambda *a: None)
     t, front, height, infos = [], [], [], []
 
@@ -41,14 +43,36 @@ def test_collapse_is_stable(run):
     t, front, height, infos = run
     assert all(i.ppe.converged for i in infos)
     # free fall from the column top gives sqrt(2 g 2L) = 2.39 m/s; 25 % margin
-    assert max(i.umax for i in infos) < 1.25 * np.sqrt(2 * G * 2 * L)
+    assert max(i.umax for i in infos if i.t <= 0.2) < 1.25 * np.sqrt(2 * G * 2 * L)
+
+
+def test_the_impact_and_the_run_up_kick_no_particle(run):
+    t, front, height, infos = run
+    assert t[-1] >= 0.6 - 1e-9
+    bound = 3 * np.sqrt(2 * G * 2 * L)                        # 7.18 m/s
+    worst = max(infos, key=lambda i: i.umax)
+    assert worst.umax < bound, f"{worst.umax:.2f} m/s at t = {worst.t:.4f} s"
+    assert sum(i.fast for i in infos) == 0 and infos[-1].escaped == 0
+
+
+def test_the_cloud_stays_healthy(run):
+    """Merging keeps every pair at least discretisation.merge (0.5 dx) apart at the stencils
+    (the check is 0.05 dx, the acceptance value for coincident points).  An interior point
+    without a quadratic fit is a p = 0 row inside the water: measured 0.6 % of the
+    fluid-steps (2026-12-16); the bound 2 % leaves room for the cloud's normal
+    variation, not for a new failure mode."""
+    t, front, height, infos = run
+    assert min(i.min_gap_dx for i in infos) >= 0.05
+    assert min(i.min_gap_dx for i in infos) >= 0.5 * (1 - 1e-9)
+    share = np.mean([i.fallback_interior for i in infos]) / 800
+    assert share <= 0.02, share
 
 
 def test_front_follows_martin_moyce(run):
     t, front, height, infos = run
     fe = front_errors(t, front, L, G)
     reached = fe.Z[fe.reached]
-    assert reached.max() >= 2.7          # the surge gets that far by t = 0.2 s
+    assert reached.max() >= 3.8          # the surge reaches the far wall (Z = 4) by t = 0.27 s
     assert fe.rms_available <= 0.25, fe.format()
 
 

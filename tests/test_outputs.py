@@ -213,10 +213,10 @@ def test_a_checkpoint_older_than_a_key_reads_it_as_its_default():
     from taichi_fpm.scene import load_scene
     now = metadata.scene_parameters(load_scene(DAM))
     old = json.loads(json.dumps(now))
-    del old["discretisation"]["collision_passes"]
+    del old["discretisation"]["merge"]
     assert metadata.incompatible(old, now) == []
-    other = metadata.scene_parameters(load_scene(DAM, ["discretisation.collision_passes=3"]))
-    assert metadata.incompatible(old, other) == ["discretisation.collision_passes: 1 -> 3"]
+    other = metadata.scene_parameters(load_scene(DAM, ["discretisation.merge=0.3"]))
+    assert metadata.incompatible(old, other) == ["discretisation.merge: 0.5 -> 0.3"]
     del old["discretisation"]["dx"]                      # a required key has no default
     assert metadata.incompatible(old, now) == ["discretisation.dx: None -> 0.0027"]
 

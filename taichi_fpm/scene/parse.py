@@ -14,7 +14,7 @@ from typing import Any
 
 from ..constants import INT_LIMIT, MAX_OBSTACLES, MAX_PARTICLES
 from .budget import check_memory, count_text, estimate_particles
-from .schema import Box, Scene, SceneError, join as _join, section_class as _cls
+from .schema import REMOVED_KEYS, Box, Scene, SceneError, join as _join, section_class as _cls
 
 # Smallest support ratio that still leaves a quadratic fit enough lattice neighbours with a
 # margin (6 or 10 basis terms need well over 6 or 10 points: the (+-1, +-1) diagonal ring at
@@ -131,6 +131,8 @@ def _section(cls, data, src, path, dim):
     for k in data:
         if not isinstance(k, str):
             _expect(src, _join(path, short(k)), f"keys must be strings, got {_show(k)}")
+        if k not in known and _join(path, k) in REMOVED_KEYS:
+            _expect(src, _join(path, k), f"no longer a key: {REMOVED_KEYS[_join(path, k)]}")
         if k not in known:
             near = difflib.get_close_matches(k, known, n=1, cutoff=0.5) if len(k) < 100 else []
             hint = f" (did you mean '{near[0]}'?)" if near else \

@@ -9,6 +9,16 @@ from dataclasses import MISSING, dataclass, field
 REQUIRED = MISSING
 
 
+#: keys that were removed, and what replaced them (a scene that sets one is told so)
+REMOVED_KEYS = {
+    "discretisation.collision": "the collision guard was removed: fluid points closer than "
+                                "discretisation.merge are merged instead (docs/solver-notes.md)",
+    "discretisation.collision_passes": "the collision guard was removed: fluid points closer "
+                                       "than discretisation.merge are merged instead "
+                                       "(docs/solver-notes.md)",
+}
+
+
 class SceneError(ValueError):
     """A scene file that cannot be run: the message names file, key path and expectation."""
 
@@ -95,14 +105,11 @@ class Discretisation:
     wall_slip: bool = key(True, kind="bool",
                           doc="wall particles carry the tangential velocity of the fluid next "
                               "to them in div u~ (free slip, Eq. 8); false: the wall's own")
-    collision: float = key(0.5, kind="float", minimum=0.0, maximum=1.0,
-                           doc="fluid pairs closer than this fraction of dx collide "
-                               "(restitution 0.2) and are pushed apart; 0 = off")
-    collision_passes: int = key(1, kind="int", positive=True, maximum=8,
-                                doc="passes of the collision guard a step, each after the "
-                                    "penetration guard of the last: a partner pinned to a "
-                                    "wall (in a corner) takes none of a pass's push, so one "
-                                    "pass leaves the free particle approaching it")
+    merge: float = key(0.5, kind="float", minimum=0.0, maximum=0.9,
+                       doc="fluid points closer than this fraction of dx after the advection "
+                           "are merged into one at their midpoint (mean velocity and "
+                           "pressure): FPM's points carry no mass, and a pair this close "
+                           "makes every fit around it ill-posed; 0 = never")
     pivot_tolerance: float = key(0.0, kind="float", minimum=0.0, maximum=0.5,
                                  doc="a Cholesky pivot below this fraction of its diagonal "
                                      "makes the fit fall back (0 = 1e-6 in f64, 1e-4 in f32)")

@@ -1,17 +1,21 @@
-"""The point cloud: its motion (Eq. 3) with the penetration guard, and the corrections that
-keep it usable (docs/method.md §5): the speed guard (fluid faster than ``solver.max_speed``
-leaves the flow), particle shifting (Xu et al. 2009) with a Taylor velocity fix, an
-XSPH-type velocity filter, and the pair collision guard.
+"""The point cloud: its motion (Eq. 3) with the penetration guard, the merging of points that
+came too close, and the corrections that keep it usable (docs/method.md §5): the speed guard
+(fluid faster than ``solver.max_speed`` leaves the flow), particle shifting (Xu et al. 2009)
+with a Taylor velocity fix, and an XSPH-type velocity filter.
 """
 import taichi as ti
 
-from ..constants import (D_COLLISIONS, D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE,
-                         D_PENETRATION, D_SHIFT_MAX, D_UMAX, D_UMAX_HELD, DUMMY, ESCAPED, FLUID,
+from ..constants import (D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_MIN_GAP, D_PENETRATION,
+                         D_SHIFT_MAX, D_UMAX, D_UMAX_HELD, DUMMY, ESCAPED, FLUID, MERGED,
                          STENCIL_NONE, STENCIL_QUADRATIC, WALL)
 from .fields import Fields
 from .stencils import ballistic
 from .walls import guarded, wall_distance
 from .weights import pair_weight
+
+
+#: passes of the merge a step: a cluster of k points needs about log2(k)
+MERGE_PASSES = 4
 
 
 @ti.data_oriented
@@ -34,6 +38,63 @@ class PointCloud:
                     self.f.diag[D_PENETRATION] += 1.0
                 self.f.state[i].x = x
                 self.f.state[i].v = v
+
+    def merge_close(self, cells, radius: float, passes: int = MERGE_PASSES) -> int:
+        """Merge fluid points closer than the merge distance, pass by pass (mutual nearest
+        pairs, then the neighbour lists again), until none is left or ``passes``; returns
+        the number merged.  With a merge distance of 0 it only measures D_MIN_GAP.  ``cells``: the :class:`~.neighbours.CellList` that built the lists."""
+        merged = 0
+        for k in range(passes + 1):
+            self.nearest_partners()      # the last pass only measures D_MIN_GAP
+            m = self.merge_pairs() if k < passes else 0
+            if m == 0:
+                break
+            merged += m
+            cells.update(radius)      # the survivors moved; the merged left the lists
+        return merged
+
+    @ti.kernel
+    def nearest_partners(self):
+        """For each fluid point, its nearest fluid neighbour closer than the merge distance
+        (``partner``, -1 if none), from the neighbour lists at the new positions; and the
+        smallest distance between two fluid points (D_MIN_GAP, h0 if none is closer)."""
+        r2 = self.f.prm[None].merge ** 2
+        self.f.diag[D_MIN_GAP] = self.f.prm[None].h0
+        for i in range(self.f.n[None]):
+            best, bd, near = -1, r2, self.f.prm[None].h0 ** 2
+            if self.f.state[i].kind == FLUID:
+                xi = self.f.state[i].x
+                for k in range(1, self.f.nnbr[i]):
+                    j = self.f.nbr[i, k]
+                    if self.f.state[j].kind == FLUID:
+                        d2 = (self.f.state[j].x - xi).norm_sqr()
+                        near = ti.min(near, d2)
+                        if d2 < bd or (d2 == bd and j < best):
+                            best, bd = j, d2
+                ti.atomic_min(self.f.diag[D_MIN_GAP], ti.sqrt(near))
+            self.f.partner[i] = best
+
+    @ti.kernel
+    def merge_pairs(self) -> ti.i32:
+        """Merge each mutual nearest pair (i < j) into i at the midpoint, with the pair's mean
+        velocity and pressure; j becomes MERGED (out of the flow).  Mutual pairs are disjoint,
+        so the pairs merge in parallel with no race.  Returns the number merged."""
+        guard = self.f.prm[None].guard
+        self.f.merged[None] = 0
+        for i in range(self.f.n[None]):
+            j = self.f.partner[i]
+            if j > i and self.f.partner[j] == i:
+                x = 0.5 * (self.f.state[i].x + self.f.state[j].x)
+                v = 0.5 * (self.f.state[i].v + self.f.state[j].v)
+                x, v, hit = guarded(self.f, x, v, guard)   # a corner's midpoint may be inside
+                self.f.state[i].x = x
+                self.f.state[i].v = v
+                self.f.state[i].p = 0.5 * (self.f.state[i].p + self.f.state[j].p)
+                self.f.state[j].kind = MERGED
+                self.f.state[j].v = ti.Vector.zero(float, self.dim)
+                self.f.state[j].p = 0.0
+                ti.atomic_add(self.f.merged[None], 1)
+        return self.f.merged[None]
 
     @ti.kernel
     def speeds(self):
@@ -106,7 +167,7 @@ class PointCloud:
                     r = xi - self.f.state[j].x
                     d = r.norm()
                     kj = self.f.state[j].kind
-                    if kj != DUMMY and kj != ESCAPED and d < 2.0 * dx and d > 0.0:
+                    if kj != DUMMY and kj < ESCAPED and d < 2.0 * dx and d > 0.0:
                         rsum += d
                         cnt += 1
                         R += r / (d * d * d)
@@ -159,48 +220,3 @@ class PointCloud:
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
                 self.f.state[i].v += self.f.dv[i]
-
-    @ti.kernel
-    def collide(self, first: ti.i32):
-        """Pair collision guard (after Koshizuka's MPS collision model): fluid pairs closer
-        than the collision distance lose (1 + e)/2 of their approaching normal relative velocity and are
-        pushed apart to that distance.  Pile-ups closer than ~dx/2 make every MLS stencil
-        around them ill-conditioned (the corner impacts of the dam break).  Each particle
-        takes half of a pair's push, and the penetration guard then undoes what a wall
-        forbids: a particle pinned in a corner keeps its place, and its partner keeps coming
-        at (1 - e)/2 of its speed.  Further passes (``first`` = 0; the pairs are counted in
-        the first) push the partner again."""
-        distance, restitution = self.f.prm[None].collision, self.f.prm[None].restitution
-        guard = self.f.prm[None].guard
-        if first:
-            self.f.diag[D_COLLISIONS] = 0.0
-        for i in range(self.f.n[None]):
-            dv = ti.Vector.zero(float, self.dim)
-            dx = ti.Vector.zero(float, self.dim)
-            if self.f.state[i].kind == FLUID:
-                xi, vi = self.f.state[i].x, self.f.state[i].v
-                for k in range(1, self.f.nnbr[i]):
-                    j = self.f.nbr[i, k]
-                    if self.f.state[j].kind == FLUID:
-                        r = xi - self.f.state[j].x
-                        d = r.norm()
-                        if d < distance:
-                            e = ti.Vector.zero(float, self.dim)
-                            if d > 1e-9 * distance:
-                                e = r / d
-                            else:   # coincident (clamped into one corner point): split by id
-                                e[0] = ti.math.sign(ti.cast(self.f.state[i].id - self.f.state[j].id, float))
-                            vn = (vi - self.f.state[j].v).dot(e)
-                            if vn < 0.0:
-                                dv -= 0.5 * (1.0 + restitution) * vn * e
-                            dx += 0.5 * (distance - d) * e
-                            if first:
-                                self.f.diag[D_COLLISIONS] += 1.0
-            self.f.dv[i] = dv
-            self.f.dr[i] = dx
-        for i in range(self.f.n[None]):
-            if self.f.state[i].kind == FLUID:
-                x, v, hit = guarded(self.f, self.f.state[i].x + self.f.dr[i],
-                                    self.f.state[i].v + self.f.dv[i], guard)
-                self.f.state[i].x = x
-                self.f.state[i].v = v

@@ -24,7 +24,7 @@ def parameter_struct(dim: int):
         n_ref=float,
         speed_limit=float, cfl_h0=float, cfl_ballistic=float, shifting=i32,
         shift_coefficient=float, shift_limit=float, shift_sparse=i32, velocity_filter=float,
-        collision=float, restitution=float)
+        merge=float)
 
 
 @ti.data_oriented
@@ -124,10 +124,12 @@ class Fields:
         self.nsum = ti.field(float, shape=capacity)                  # kernel sum, Eq. 28
         self.grad_n = ti.Vector.field(dim, float, shape=capacity)    # its gradient (shifting)
         self.surface = ti.field(ti.i32, shape=capacity)              # free surface / dry wall
-        # what a correction of the point cloud (shift, collision, filter) moves each fluid
+        # what a correction of the point cloud (shift, filter) moves each fluid
         # particle by and changes its velocity by, before it is applied
         self.dr = ti.Vector.field(dim, float, shape=capacity)
         self.dv = ti.Vector.field(dim, float, shape=capacity)
+        self.partner = ti.field(ti.i32, shape=capacity)  # nearest fluid point closer than merge
+        self.merged = ti.field(ti.i32, shape=())          # points merged in this step
         self.diag = ti.field(float, shape=N_DIAG)                    # per-step diagnostics
 
         # Analytic geometry (penetration guard): container box and obstacle boxes

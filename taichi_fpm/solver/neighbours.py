@@ -91,7 +91,7 @@ class CellList:
                     self.f.state[i].kind = ESCAPED
                     self.f.state[i].v = ti.Vector.zero(float, self.dim)
                     self.f.state[i].p = 0.0
-                elif kind != ESCAPED:
+                elif kind < ESCAPED:     # a wall or dummy outside: a bug
                     ti.atomic_add(self.f.lost[None], 1)
                     ti.atomic_min(self.f.lost_at[None], self.f.state[i].id)
                 for a in ti.static(range(self.dim)):  # park it at the edge so the sort completes
@@ -161,7 +161,7 @@ class CellList:
         cap = ti.static(self.f.max_neighbours)
         for i in range(self.f.n[None]):
             cnt = 0
-            if self.f.state[i].kind != DUMMY and self.f.state[i].kind != ESCAPED:
+            if self.f.state[i].kind != DUMMY and self.f.state[i].kind < ESCAPED:
                 xi = self.f.state[i].x
                 self.f.nbr[i, 0] = i
                 cnt = 1
@@ -171,7 +171,7 @@ class CellList:
                     if self.inside(c):
                         lin = self.linear(c)
                         for j in range(self.f.cell_start[lin], self.f.cell_start[lin + 1]):
-                            if j != i and self.f.state[j].kind != ESCAPED and \
+                            if j != i and self.f.state[j].kind < ESCAPED and \
                                     (self.f.state[j].x - xi).norm_sqr() < r2:
                                 if cnt < cap:
                                     self.f.nbr[i, cnt] = j

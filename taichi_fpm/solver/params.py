@@ -13,10 +13,6 @@ from dataclasses import dataclass
 from ..constants import MODES, WEIGHTS
 from ..scene import Scene
 
-#: restitution of the collision guard: a pair keeps 0.2 of its approach speed
-RESTITUTION = 0.2
-
-
 @dataclass(frozen=True)
 class Parameters:
     dim: int
@@ -58,9 +54,7 @@ class Parameters:
     shift_limit: float         # largest shift a step, m
     shift_sparse: int          # 0 correct, 1 no_correction, 2 skip
     velocity_filter: float
-    collision: float           # collision distance, m (0 = off)
-    collision_passes: int
-    restitution: float = RESTITUTION
+    merge: float               # fluid points closer than this are merged, m (0 = never)
 
     @property
     def cones(self) -> bool:
@@ -94,12 +88,10 @@ class Parameters:
             shifting=int(sh.enabled), shift_coefficient=sh.coefficient,
             shift_limit=sh.limit * d.dx,
             shift_sparse=("correct", "no_correction", "skip").index(sh.sparse),
-            velocity_filter=sh.velocity_filter, collision=d.collision * d.dx,
-            collision_passes=d.collision_passes)
+            velocity_filter=sh.velocity_filter, merge=d.merge * d.dx)
 
     def kernel_values(self) -> dict:
-        """The members of ``Fields.prm`` (every field but ``dim`` and the pass counts)."""
-        out = {k: getattr(self, k) for k in self.__dataclass_fields__
-               if k not in ("dim", "collision_passes")}
+        """The members of ``Fields.prm`` (every field but ``dim``)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "dim"}
         out["g"] = list(self.g)
         return out

@@ -72,6 +72,7 @@ class Simulation:
         self.retries = 0      # steps redone with a smaller dt
         self.escaped = 0      # fluid particles that left the grid (kept, kind ESCAPED)
         self.too_fast = 0     # of them, those faster than solver.max_speed
+        self.merged = 0       # fluid points merged into a neighbour (kept, kind MERGED)
 
     @property
     def timings(self) -> dict:
@@ -175,6 +176,7 @@ class Simulation:
                      f"particle(s) faster than solver.max_speed = {self.speed_limit:.3g} m/s "
                      f"(e.g. id {info.fast_id} at {info.fast_speed:.4g} m/s) left the flow; "
                      f"kept, frozen, as 'escaped' ({self.escaped} in all)")
+        self.merged += info.merged
         self.t, self.step_count, self.dt = self.t + dt, self.step_count + 1, next_dt
         self._in_step = False
         info.step, info.t, info.escaped = self.step_count, self.t, self.escaped
@@ -285,9 +287,9 @@ class Simulation:
                      step=self.step_count)
 
     def counts(self) -> dict:
-        """Particle counts: fluid (still in the flow), escaped, wall and dummy."""
+        """Particle counts: fluid (still in the flow), escaped, merged, wall and dummy."""
         P = self.particles
         fluid = P.count(FLUID)
-        return {"fluid": fluid - self.escaped, "escaped": self.escaped,
-                "too_fast": self.too_fast, "wall": P.count(WALL),
+        return {"fluid": fluid - self.escaped - self.merged, "escaped": self.escaped,
+                "too_fast": self.too_fast, "merged": self.merged, "wall": P.count(WALL),
                 "dummy": P.n - fluid - P.count(WALL)}

@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 
 import taichi as ti
 
-from ..constants import (D_BALLISTIC, D_COLLISIONS, D_DRY, D_FALLBACK, D_FAST, D_FAST_AT,
-                         D_FAST_SPEED, D_FREE_RATE, D_NAN, D_NINTERIOR, D_NSUM, D_PENETRATION,
-                         D_SHIFT_MAX, D_SURFACE, D_UMAX, D_UMAX_HELD, FLUID, MODES)
+from ..constants import (D_BALLISTIC, D_DRY, D_FALLBACK, D_FALLBACK_INTERIOR,
+                         D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_MIN_GAP, D_NAN,
+                         D_NINTERIOR, D_NSUM, D_PENETRATION, D_SHIFT_MAX, D_SURFACE, D_UMAX,
+                         D_UMAX_HELD, FLUID, MODES)
 from .params import Parameters
 from .ppe import SolveResult
 from .pool import KernelSet
@@ -44,10 +45,12 @@ class StepInfo:
     penetration: int
     mean_n_ratio: float
     shift_max: float
-    collisions: int = 0
     nan: int = 0
     retries: int = 0
     escaped: int = 0
+    fallback_interior: int = 0   # of the fallback, those not on the free surface (p = 0 there)
+    merged: int = 0        # fluid points merged into a neighbour in this step
+    min_gap: float = 0.0   # smallest distance between two fluid points at the stencils, m
     fast: int = 0          # fluid faster than solver.max_speed, removed in this step
     fast_id: int = -1
     fast_speed: float = 0.0
@@ -55,13 +58,18 @@ class StepInfo:
     free_rate: float = 0.0  # max speed / allowed move of a ballistic particle (1/s)
     timings: dict = field(default_factory=dict)
 
+    min_gap_dx: float = 0.0  # the same in dx
+
     def record(self) -> dict:
         return {"step": self.step, "t": self.t, "dt": self.dt, "ppe_iterations": self.ppe.iterations,
                 "ppe_residual": self.ppe.residual, "ppe_converged": self.ppe.converged,
-                "surface": self.surface, "fallback": self.fallback, "ballistic": self.ballistic,
+                "surface": self.surface, "fallback": self.fallback,
+                "fallback_interior": self.fallback_interior, "ballistic": self.ballistic,
                 "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
                 "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
-                "collisions": self.collisions, "retries": self.retries, "escaped": self.escaped,
+                "merged": self.merged,
+                "min_gap_dx": self.min_gap_dx, "retries": self.retries,
+                "escaped": self.escaped,
                 "too_fast": self.fast}
 
 
@@ -71,6 +79,7 @@ class TimeStep:
         ``solver``: the scene's ``solver`` section (tolerance, iteration cap, checks)."""
         self.k, self.p, self.bodies, self.solver, self.log = kernels, params, bodies, solver, log
         self.timings = {k: 0.0 for k in PHASES}
+        self.merged = 0       # points merged in the last attempt
         self.n_ref = None     # reference kernel sum of the volume correction (first step)
 
     @contextmanager
@@ -94,6 +103,11 @@ class TimeStep:
     def find_neighbours(self) -> int:
         """Cell lists and neighbour lists; the number of fluid particles that left the grid."""
         return self.k.cells.update(self.p.h0)
+
+    def merge_points(self) -> int:
+        """Merge fluid points that came closer than ``discretisation.merge`` (docs/method.md
+        §5); the number merged.  Also measures the smallest gap between fluid points."""
+        return self.k.cloud.merge_close(self.k.cells, self.p.h0)
 
     def detect_surface(self) -> None:
         self.k.surface.detect(self.p.cones)
@@ -121,16 +135,13 @@ class TimeStep:
         self.k.projection.project(dt)
 
     def correct_cloud(self, dt: float) -> None:
-        """The speed guard, then shifting, the velocity filter and the collision guard."""
+        """The speed guard, then shifting and the velocity filter."""
         c, p = self.k.cloud, self.p
         c.speeds()
         if p.shifting:
             c.shift(dt)
         if p.velocity_filter > 0:
             c.smooth_velocity()
-        if p.collision > 0:
-            for k in range(p.collision_passes):
-                c.collide(int(k == 0))
 
     # -- one attempt ------------------------------------------------------------------------------
     def __call__(self, t: float, dt: float):
@@ -141,6 +152,7 @@ class TimeStep:
             self.advect(dt)
         with self.phase("neighbours"):
             escaped = self.find_neighbours()
+            self.merged = self.merge_points()
         with self.phase("stencils"):
             self.detect_surface()
             self.build_stencils()
@@ -162,7 +174,10 @@ class TimeStep:
                         penetration=int(diag[D_PENETRATION]),
                         mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.p.n0),
                         shift_max=float(diag[D_SHIFT_MAX]),
-                        collisions=int(diag[D_COLLISIONS]) // 2, nan=int(diag[D_NAN]))
+                        nan=int(diag[D_NAN]),
+                        merged=self.merged, min_gap=float(diag[D_MIN_GAP]),
+                        fallback_interior=int(diag[D_FALLBACK_INTERIOR]))
+        info.min_gap_dx = info.min_gap / self.p.dx
         info.umax_held, info.free_rate = float(diag[D_UMAX_HELD]), float(diag[D_FREE_RATE])
         if self.p.speed_limit > 0 and diag[D_FAST]:
             info.fast, info.fast_id = int(diag[D_FAST]), int(diag[D_FAST_AT])

@@ -15,7 +15,7 @@ is badly conditioned.
 """
 import taichi as ti
 
-from ...constants import (D_BALLISTIC, D_DRY, D_FALLBACK, D_NINTERIOR, D_NSUM, D_SURFACE, FLUID,
+from ...constants import (D_BALLISTIC, D_DRY, D_FALLBACK, D_FALLBACK_INTERIOR, D_NINTERIOR, D_NSUM, D_SURFACE, FLUID,
                           ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN, ROW_NONE,
                           STENCIL_NONE, STENCIL_QUADRATIC, WALL)
 from ..fields import Fields
@@ -40,7 +40,8 @@ class PressureRows:
         f, rho = self.f.prm[None].g, self.f.prm[None].rho
         extrapolate, volume = self.f.prm[None].extrapolate, self.f.prm[None].volume
         n0 = self.f.prm[None].n_ref
-        for c in ti.static([D_SURFACE, D_FALLBACK, D_BALLISTIC, D_DRY, D_NSUM, D_NINTERIOR]):
+        for c in ti.static([D_SURFACE, D_FALLBACK, D_FALLBACK_INTERIOR, D_BALLISTIC, D_DRY,
+                            D_NSUM, D_NINTERIOR]):
             self.f.diag[c] = 0.0
         for i in range(self.f.n[None]):
             kind = self.f.state[i].kind
@@ -52,6 +53,8 @@ class PressureRows:
                     self.f.diag[D_BALLISTIC] += 1.0
                 elif st != STENCIL_QUADRATIC:
                     self.f.diag[D_FALLBACK] += 1.0
+                    if not self.f.surface[i]:      # p = 0 inside the water: a hole
+                        self.f.diag[D_FALLBACK_INTERIOR] += 1.0
                 if self.f.surface[i] or st != STENCIL_QUADRATIC:
                     row = ROW_DIRICHLET            # p = 0 on the free surface (§2.5)
                     if self.f.surface[i]:
