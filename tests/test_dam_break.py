@@ -57,15 +57,16 @@ def test_the_impact_and_the_run_up_kick_no_particle(run):
 
 def test_the_cloud_stays_healthy(run):
     """Merging keeps every pair at least discretisation.merge (0.5 dx) apart at the stencils
-    (the check is 0.05 dx, the acceptance value for coincident points).  An interior point
-    without a quadratic fit is a p = 0 row inside the water: measured 0.6 % of the
-    fluid-steps (2026-12-16); the bound 2 % leaves room for the cloud's normal
-    variation, not for a new failure mode."""
+    (the acceptance value for coincident points is 0.05 dx).  Fallback fits: measured on
+    2026-12-16 to 0.6 s, 1.7 % of the fluid-steps in all (the surface's linear fits) and
+    0.016 % inside the water (a p = 0 row there; at most 2 in a step).  Bounds: twice the
+    total, and one fluid-step in a thousand inside the water: room for the cloud's variation
+    from one commit to the next, not for a new way to lose the quadratic fit."""
     t, front, height, infos = run
-    assert min(i.min_gap_dx for i in infos) >= 0.05
     assert min(i.min_gap_dx for i in infos) >= 0.5 * (1 - 1e-9)
-    share = np.mean([i.fallback_interior for i in infos]) / 800
-    assert share <= 0.02, share
+    fluid = 800
+    assert np.mean([i.fallback for i in infos]) / fluid <= 0.034
+    assert np.mean([i.fallback_interior for i in infos]) / fluid <= 0.001
 
 
 def test_front_follows_martin_moyce(run):
@@ -79,5 +80,5 @@ def test_front_follows_martin_moyce(run):
 def test_residual_height_follows_martin_moyce(run):
     t, front, height, infos = run
     he = height_errors(t, height, L, G)
-    assert np.count_nonzero(he.covered) >= 6
+    assert np.count_nonzero(he.covered) >= 12
     assert he.rms_available <= 0.05, he.format()

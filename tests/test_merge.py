@@ -115,3 +115,59 @@ def test_a_random_cloud_keeps_no_pair_closer_than_the_distance(cloud):
     assert merged == 150 - len(live) and merged > 30
     d = np.linalg.norm(live[:, None] - live[None], axis=-1) + np.eye(len(live))
     assert d.min() >= 0.5 * DX
+
+
+def set_rows(c, n, bad):
+    """Laplacian rows: a 4-neighbour-like row (diagonal -4, the others summing to 4: well
+    posed) everywhere, and for the points in ``bad`` a row whose diagonal is a twentieth of
+    its other coefficients (ill posed)."""
+    f = c.f
+    nn = f.nnbr.to_numpy()[:n]
+    lap = np.zeros((f.capacity, f.max_neighbours))
+    ids = f.state.id.to_numpy()[:n]
+    for i in range(n):
+        m = nn[i] - 1
+        if m <= 0:
+            continue
+        if ids[i] in bad:
+            lap[i, 0], lap[i, 1:nn[i]] = 1.0, -20.0 / m
+        else:
+            lap[i, 0], lap[i, 1:nn[i]] = -4.0, 4.0 / m
+    f.c_lap.from_numpy(lap)
+    f.stencil.from_numpy(np.zeros(f.capacity, np.int32))      # all quadratic
+    f.surface.from_numpy(np.zeros(f.capacity, np.int32))
+    f.n_usable.from_numpy(np.full(f.capacity, 20, np.int32))
+
+
+def test_an_ill_posed_row_merges_its_point_into_the_nearest_neighbour(cloud):
+    c, pc = cloud
+    x = [[0.5, 0.5], [0.5 + 0.7 * DX, 0.5], [0.5, 0.5 + 0.9 * DX], [0.6, 0.6]]
+    put(c, x, v=[[2.0, 0.0], [0.0, 0.0], [9.0, 9.0], [1.0, 1.0]], p=[10.0, 30.0, 0.0, 0.0])
+    set_rows(c, 4, bad={0})
+    assert pc.ill_posed_partners() == 1
+    assert pc.merge_ill_posed() == 1
+    s = by_id(c, 4)
+    assert s["kind"].tolist() == [MERGED, FLUID, FLUID, FLUID]
+    assert np.allclose(s["x"][1], [0.5 + 0.35 * DX, 0.5], atol=1e-15)   # the partner moved
+    assert np.allclose(s["v"][1], [1.0, 0.0]) and s["p"][1] == 20.0
+    assert np.allclose(s["x"][2], x[2]) and np.allclose(s["x"][3], x[3])
+
+
+def test_two_ill_posed_points_that_choose_one_partner_merge_one_at_a_time(cloud):
+    """b sits between a and c, nearer to both than they are to each other; a and c are ill
+    posed and both choose b: only one of them merges into b in a pass."""
+    c, pc = cloud
+    x = [[0.5, 0.5], [0.5 + 0.6 * DX, 0.5], [0.5 + 1.3 * DX, 0.5]]
+    put(c, x)
+    set_rows(c, 3, bad={0, 2})
+    assert pc.ill_posed_partners() == 2
+    assert pc.merge_ill_posed() == 1
+    assert (by_id(c, 3)["kind"] == MERGED).sum() == 1
+
+
+def test_a_well_posed_cloud_is_left_alone(cloud):
+    c, pc = cloud
+    put(c, [[0.5 + 0.8 * DX * i, 0.5] for i in range(5)])
+    set_rows(c, 5, bad=set())
+    assert pc.ill_posed_partners() == 0 and pc.merge_ill_posed() == 0
+    assert (by_id(c, 5)["kind"] == FLUID).all()

@@ -16,6 +16,11 @@ from .weights import pair_weight
 
 #: passes of the merge a step: a cluster of k points needs about log2(k)
 MERGE_PASSES = 4
+#: an interior Laplacian row is well posed if its diagonal is at least this fraction of the
+#: sum of its other coefficients' magnitudes.  Measured on the three kicks of the 2D dam break
+#: (docs/solver-notes.md, tenth round): the kicked rows had 0.039-0.057, every other interior
+#: row 0.166 or more (median 0.41-0.46).
+WELL_POSED = 0.1
 
 
 @ti.data_oriented
@@ -94,6 +99,59 @@ class PointCloud:
                 self.f.state[j].v = ti.Vector.zero(float, self.dim)
                 self.f.state[j].p = 0.0
                 ti.atomic_add(self.f.merged[None], 1)
+        return self.f.merged[None]
+
+    @ti.kernel
+    def ill_posed_partners(self) -> ti.i32:
+        """Interior fluid points whose Laplacian row (Eq. 7) is not well posed (WELL_POSED)
+        get their nearest fluid neighbour as ``partner`` (-1 for every other point); returns
+        how many there are."""
+        self.f.merged[None] = 0
+        for i in range(self.f.n[None]):
+            best = -1
+            if self.f.state[i].kind == FLUID and self.f.stencil[i] == STENCIL_QUADRATIC and \
+                    not self.f.surface[i] and not ballistic(self.f, i):
+                off = 0.0
+                for k in range(1, self.f.nnbr[i]):
+                    off += ti.abs(self.f.c_lap[i, k])
+                if ti.abs(self.f.c_lap[i, 0]) < WELL_POSED * off:
+                    ti.atomic_add(self.f.merged[None], 1)
+                    xi, bd = self.f.state[i].x, 1e30
+                    for k in range(1, self.f.nnbr[i]):
+                        j = self.f.nbr[i, k]
+                        d2 = (self.f.state[j].x - xi).norm_sqr()
+                        if self.f.state[j].kind == FLUID and (d2 < bd or (d2 == bd and j < best)):
+                            best, bd = j, d2
+            self.f.partner[i] = best
+        return self.f.merged[None]
+
+    @ti.kernel
+    def merge_ill_posed(self) -> ti.i32:
+        """Merge each ill-posed point i into its partner j (midpoint, mean velocity and
+        pressure, kept as j; i becomes MERGED), if i is the lowest-index ill-posed point that
+        chose j and j is not itself ill-posed with another partner.  So each j takes one
+        point, and the merges run in parallel without races.  Returns the number merged."""
+        guard = self.f.prm[None].guard
+        self.f.merged[None] = 0
+        for i in range(self.f.n[None]):
+            j = self.f.partner[i]
+            if j >= 0:
+                ok = self.f.partner[j] < 0 or (self.f.partner[j] == i and i < j)
+                for k in range(1, self.f.nnbr[j]):
+                    c = self.f.nbr[j, k]
+                    if c < i and self.f.partner[c] == j:
+                        ok = False
+                if ok:
+                    x = 0.5 * (self.f.state[i].x + self.f.state[j].x)
+                    v = 0.5 * (self.f.state[i].v + self.f.state[j].v)
+                    x, v, hit = guarded(self.f, x, v, guard)
+                    self.f.state[j].x = x
+                    self.f.state[j].v = v
+                    self.f.state[j].p = 0.5 * (self.f.state[i].p + self.f.state[j].p)
+                    self.f.state[i].kind = MERGED
+                    self.f.state[i].v = ti.Vector.zero(float, self.dim)
+                    self.f.state[i].p = 0.0
+                    ti.atomic_add(self.f.merged[None], 1)
         return self.f.merged[None]
 
     @ti.kernel

@@ -28,6 +28,7 @@ from .params import Parameters
 from .ppe import SolveResult
 from .pool import KernelSet
 
+ILL_POSED_PASSES = 2    # repairs of ill-posed rows a step
 PHASES = ("advect", "neighbours", "stencils", "ppe", "project")
 
 
@@ -50,6 +51,7 @@ class StepInfo:
     escaped: int = 0
     fallback_interior: int = 0   # of the fallback, those not on the free surface (p = 0 there)
     merged: int = 0        # fluid points merged into a neighbour in this step
+    ill_posed: int = 0     # interior rows found not well posed (then merged away)
     min_gap: float = 0.0   # smallest distance between two fluid points at the stencils, m
     fast: int = 0          # fluid faster than solver.max_speed, removed in this step
     fast_id: int = -1
@@ -67,7 +69,7 @@ class StepInfo:
                 "fallback_interior": self.fallback_interior, "ballistic": self.ballistic,
                 "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
                 "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
-                "merged": self.merged,
+                "merged": self.merged, "ill_posed": self.ill_posed,
                 "min_gap_dx": self.min_gap_dx, "retries": self.retries,
                 "escaped": self.escaped,
                 "too_fast": self.fast}
@@ -80,6 +82,7 @@ class TimeStep:
         self.k, self.p, self.bodies, self.solver, self.log = kernels, params, bodies, solver, log
         self.timings = {k: 0.0 for k in PHASES}
         self.merged = 0       # points merged in the last attempt
+        self.ill_posed = 0    # interior rows found ill posed in the last attempt
         self.n_ref = None     # reference kernel sum of the volume correction (first step)
 
     @contextmanager
@@ -114,6 +117,26 @@ class TimeStep:
 
     def build_stencils(self) -> None:
         self.k.stencils.build(self.p.mode == MODES["full"])
+
+    def repair_ill_posed(self) -> tuple:
+        """Interior points whose Laplacian row is not well posed are merged into their nearest
+        fluid neighbour, and the lists, surface and stencils are built again (docs/method.md
+        §1.12); at most twice.  Returns (ill-posed rows found first, points merged)."""
+        found, merged = 0, 0
+        for attempt in range(ILL_POSED_PASSES):
+            n = self.k.cloud.ill_posed_partners()
+            if attempt == 0:
+                found = n
+            if n == 0:
+                break
+            m = self.k.cloud.merge_ill_posed()
+            if m == 0:
+                break
+            merged += m
+            self.k.cells.update(self.p.h0)
+            self.detect_surface()
+            self.build_stencils()
+        return found, merged
 
     def intermediate_velocity(self, dt: float) -> None:
         self.k.velocity.intermediate_velocity(dt)
@@ -156,6 +179,8 @@ class TimeStep:
         with self.phase("stencils"):
             self.detect_surface()
             self.build_stencils()
+            self.ill_posed, repaired = self.repair_ill_posed()
+            self.merged += repaired
         with self.phase("ppe"):
             self.intermediate_velocity(dt)
             self.pressure_rows(dt)
@@ -175,7 +200,8 @@ class TimeStep:
                         mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.p.n0),
                         shift_max=float(diag[D_SHIFT_MAX]),
                         nan=int(diag[D_NAN]),
-                        merged=self.merged, min_gap=float(diag[D_MIN_GAP]),
+                        merged=self.merged, ill_posed=self.ill_posed,
+                        min_gap=float(diag[D_MIN_GAP]),
                         fallback_interior=int(diag[D_FALLBACK_INTERIOR]))
         info.min_gap_dx = info.min_gap / self.p.dx
         info.umax_held, info.free_rate = float(diag[D_UMAX_HELD]), float(diag[D_FREE_RATE])
