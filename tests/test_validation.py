@@ -242,3 +242,16 @@ def test_slosh_extrema_find_each_wall_in_turn():
     square = np.where((t % 1.0) < 0.5, 0.2, 0.3)            # plateaus of 0.5 s > 2 windows
     sides = [e[2] for e in slosh_extrema(t, square)]
     assert sides and all(a != b for a, b in zip(sides, sides[1:]))
+
+
+# -- Lobovsky et al. (2014) wall pressure ---------------------------------------------------------
+def test_lobovsky_data():
+    d = data.load_lobovsky()
+    assert sorted(d) == [1, 3, 4]
+    assert [d[s][0] for s in (1, 3, 4)] == [0.003, 0.03, 0.08]
+    assert [d[s][1].size for s in (1, 3, 4)] == [61, 119, 58]
+    for z, t, p in d.values():
+        assert t.shape == p.shape and np.all(np.diff(t) >= 0)
+        assert t[0] < 0.1 and t[-1] > 6.9
+    assert d[1][2].max() == 2.843 and d[3][2].max() == 1.518 and d[4][2].max() == 0.827
+    assert "Lobovsky" in data.source_notes("lobovsky") and "sqrt(g / H)" in data.source_notes("lobovsky")

@@ -5,6 +5,8 @@ README.md for sources and columns), and the closed-form references:
 - ``load_martin_moyce_height()`` -> (tau, H): residual column height at the back wall,
   tau = t sqrt(g/a) (note: sqrt(g/a), not sqrt(2g/a)), H = h/(2a);
 - ``load_chan_street()``         -> (kind, H/d, R/d): solitary-wave run-up on a vertical wall;
+- ``load_lobovsky()``            -> {sensor: (z, t*, p*)}: dam-break pressure on the far wall,
+  t* = t sqrt(g/H), p* = p/(rho g H), H = 0.3 m (Lobovsky et al. 2014);
 - ``su_mirie_runup(e)``          -> R/d = 2e + e^2/2 + 3e^3/4 (Su & Mirie 1980), e = H/d;
 - ``solitary_speed``, ``linear_sloshing_period``: sqrt(g (H + d)) and linear theory.
 
@@ -22,7 +24,11 @@ DATA_FILES = {
     "martin_moyce_front": "martin_moyce_1952_front.csv",
     "martin_moyce_height": "martin_moyce_1952_height.csv",
     "chan_street": "chan_street_1970_runup.csv",
+    "lobovsky": "lobovsky_2014_wall_pressure.csv",
 }
+
+#: Lobovsky et al. (2014), the H = 0.3 m set-up: column height and length, tank length (m).
+LOBOVSKY_H, LOBOVSKY_L, LOBOVSKY_TANK = 0.3, 0.6, 1.61
 
 
 # -- data ----------------------------------------------------------------------------------------
@@ -88,6 +94,22 @@ def load_chan_street(kind: str | None = None) -> tuple[np.ndarray, np.ndarray, n
         sel = k == kind
         k, e, r = k[sel], e[sel], r[sel]
     return k, e, r
+
+
+def load_lobovsky() -> dict[int, tuple[float, np.ndarray, np.ndarray]]:
+    """{sensor: (z, t_star, p_star)}: Lobovsky et al. (2014) pressure on the far wall at
+    z = 3, 30, 80 mm (sensors 1, 3, 4) for the H = 0.3 m column; t* = t sqrt(g/H),
+    p* = p/(rho g H). Digitised curves: t* is non-decreasing, with repeated t* on the steep
+    rise of an impact (the digitiser's vertical strokes)."""
+    _, header, rows = _read_csv(DATA_FILES["lobovsky"])
+    if header != ["sensor", "z_m", "t_star", "p_star"]:
+        raise ValueError(f"lobovsky: unexpected header {header}")
+    a = np.array(rows, dtype=np.float64)
+    out = {}
+    for s in np.unique(a[:, 0]).astype(int):
+        r = a[a[:, 0] == s]
+        out[int(s)] = (float(r[0, 1]), r[:, 2].copy(), r[:, 3].copy())
+    return out
 
 
 def su_mirie_runup(e):
