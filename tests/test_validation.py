@@ -255,3 +255,71 @@ def test_lobovsky_data():
         assert t[0] < 0.1 and t[-1] > 6.9
     assert d[1][2].max() == 2.843 and d[3][2].max() == 1.518 and d[4][2].max() == 0.827
     assert "Lobovsky" in data.source_notes("lobovsky") and "sqrt(g / H)" in data.source_notes("lobovsky")
+
+
+def test_arrival_time_of_a_ramp_and_a_step():
+    t = np.arange(0.0, 3.0, 0.013)
+    ramp = np.clip(t - 1.0, 0.0, None)                    # p = t - 1 after t = 1
+    assert metrics.arrival_time(t, ramp) == pytest.approx(1.1, abs=1e-12)
+    assert metrics.arrival_time(t, ramp, threshold=0.5) == pytest.approx(1.5, abs=1e-12)
+    t = np.arange(0.0, 3.0, 0.01)
+    step = np.where(t >= 1.0 - 1e-9, 1.0, 0.0)            # samples 0.99 -> 0, 1.00 -> 1
+    assert metrics.arrival_time(t, step) == pytest.approx(0.99 + 0.1 * 0.01, abs=1e-12)
+    wet = np.where(t < 1.0 - 1e-9, np.nan, 0.8)           # NaN (dry) until wet at 0.8
+    assert metrics.arrival_time(t, wet) == pytest.approx(1.0)
+    assert math.isnan(metrics.arrival_time(t, 0.05 * np.ones_like(t)))
+    # a repeated time on the rise (a digitised vertical stroke) gives that time
+    assert metrics.arrival_time([0.0, 1.0, 1.0, 2.0], [0.0, 0.05, 0.9, 1.0]) == 1.0
+
+
+def test_first_peak_in_the_window_after_arrival():
+    t = np.linspace(0.0, 4.0, 4001)
+    p = 0.5 * (t > 1.0) + 1.5 * np.exp(-((t - 1.2) / 0.02) ** 2) + 3.0 * np.exp(-((t - 2.0) / 0.02) ** 2)
+    ta = metrics.arrival_time(t, p)
+    tp, pp, i = metrics.first_peak(t, p, ta, window=0.5)
+    assert tp == pytest.approx(1.2) and pp == pytest.approx(2.0) and p[i] == pp
+    tp, pp, _ = metrics.first_peak(t, p, ta, window=1.5)     # the later, larger peak
+    assert tp == pytest.approx(2.0) and pp == pytest.approx(3.5)
+    ex = np.abs(t - 1.2) < 0.1                                 # leave the first peak out
+    assert metrics.first_peak(t, p, ta, 0.5, exclude=ex)[1] == pytest.approx(0.5, abs=1e-6)
+    assert metrics.first_peak(t, p, float("nan"))[2] == -1
+
+
+def test_time_mean_of_a_plateau_and_of_an_uneven_curve():
+    t = np.linspace(0.0, 6.0, 601)
+    assert metrics.time_mean(t, np.full(t.size, 0.55), 3.2, 5.0) == pytest.approx(0.55)
+    assert metrics.time_mean(t, t, 3.2, 5.0) == pytest.approx(4.1)       # linear: the midpoint
+    # unevenly sampled: the time mean, not the sample mean (samples crowd where p = 1)
+    tu = np.array([0.0, 3.0, 3.3, 3.31, 3.32, 3.33, 4.0, 6.0])
+    assert metrics.time_mean(tu, np.ones(tu.size), 3.2, 5.0) == pytest.approx(1.0)
+    pu = np.where(tu <= 3.33, 2.0, 0.0)                    # 2 to 3.33, then a ramp to 0 at 4
+    exact = (2.0 * (3.33 - 3.2) + 0.5 * 2.0 * (4.0 - 3.33)) / 1.8
+    assert metrics.time_mean(tu, pu, 3.2, 5.0) == pytest.approx(exact)
+    p = np.full(t.size, 0.55)
+    p[380:390] = np.nan                                    # a gap is bridged
+    assert metrics.time_mean(t, p, 3.2, 5.0) == pytest.approx(0.55)
+    assert math.isnan(metrics.time_mean(t[t < 4.9], p[t < 4.9], 3.2, 5.0))   # ends too soon
+
+
+def test_spikiness_counts_single_sample_spikes_not_steps():
+    t = np.arange(0.0, 1.0, 0.01)
+    p = np.where(t >= 0.3, 0.5, 0.0)                       # a step: no spike, one jump of 0.5
+    s = metrics.spikiness(t, p)
+    assert (s.spikes_up, s.spikes_down) == (0, 0) and math.isnan(s.max_spike)
+    assert s.max_jump == 0.5 and s.t_max_jump == pytest.approx(0.3) and s.samples == 100
+    p[50] = 1.6                                            # 3.2x its neighbours' mean: a spike
+    p[60] = 1.4                                            # 2.8x: not one
+    p[70] = -0.6                                           # below -mean: a spike down
+    p[10] = 0.25                                           # before the water: 0.25 > 2 x floor
+    p[20] = 0.15                                           # 0.15 < 2 x floor (0.1): not one
+    s = metrics.spikiness(t, p)
+    assert (s.spikes_up, s.spikes_down) == (2, 1)
+    assert s.max_spike == 1.6 and s.t_max_spike == pytest.approx(0.5)
+    assert s.max_jump == pytest.approx(1.1)
+    mask = metrics.single_sample_spikes(p)     # not 69 or 71, whose neighbours' mean is ~0
+    np.testing.assert_array_equal(np.flatnonzero(mask), [10, 50, 70])
+    q = p.copy()
+    q[49] = np.nan                                         # a NaN neighbour: not judged
+    assert not metrics.single_sample_spikes(q)[50]
+    assert metrics.spikiness(t[:1], p[:1]).spikes_up == 0
+

@@ -7,7 +7,9 @@
   dH = H_sim - H_exp, and their RMS;
 - ``runup_errors(e, R_over_d)``: R/d - Su & Mirie at each simulated H/d, and the RMS against
   the Chan & Street experimental points (the simulated curve interpolated at their H/d);
-- periods, peaks and crests of probe series (sloshing, solitary waves).
+- periods, peaks and crests of probe series (sloshing, solitary waves);
+- wall-pressure series (Lobovsky et al. 2014): ``arrival_time``, ``first_peak``,
+  ``time_mean`` (the plateau) and ``spikiness`` (sample-to-sample jumps, single-sample spikes).
 
 A station the simulation never reaches (or a data time it does not cover) is reported with
 NaN and listed in ``missing``; ``rms`` is then NaN too (an incomplete run does not get a
@@ -374,3 +376,110 @@ def crest_speed(t, gauges: dict, still: float | None = None) -> float:
         base = still if still is not None else float(y[np.isfinite(y)][0])
         tc.append(crest_time(t, y, base))
     return float(np.polyfit(tc, xs, 1)[0])
+
+
+# -- wall-pressure signals (Lobovsky et al. 2014) -------------------------------------------------
+#: p* = p/(rho g H) at which the water has arrived at a wall sensor: 4x the largest reading of
+#: the digitised curves before the surge (0.023, their baseline drift), a tenth of the lowest
+#: sensor's plateau (~0.5) and far below every first peak (0.5-2.8).
+ARRIVAL_THRESHOLD = 0.1
+#: the first peak is the largest p* within this many t* = t sqrt(g/H) after the arrival
+#: (0.5: 87 ms at H = 0.3 m; the experiment's peaks come 0.02-0.26 after it, and the window
+#: ends before the plateau window at the upper sensors)
+PEAK_WINDOW = 0.5
+#: the plateau: the water running up and falling back, between the impact and the second rise
+PLATEAU_WINDOW = (3.2, 5.0)
+
+
+def arrival_time(t, p, threshold: float = ARRIVAL_THRESHOLD) -> float:
+    """First time p reaches ``threshold``, interpolated linearly with the sample before it
+    (that sample's time if it is NaN or the first); NaN samples never count; NaN if never."""
+    t, p = _series(t, p, "pressure")
+    hit = np.flatnonzero(p >= threshold)
+    if hit.size == 0:
+        return float("nan")
+    i = hit[0]
+    if i == 0 or not np.isfinite(p[i - 1]) or t[i] == t[i - 1]:
+        return float(t[i])
+    return float(t[i - 1] + (threshold - p[i - 1]) / (p[i] - p[i - 1]) * (t[i] - t[i - 1]))
+
+
+def first_peak(t, p, t_arrival: float, window: float = PEAK_WINDOW,
+               exclude=None) -> tuple[float, float, int]:
+    """(time, value, index) of the largest finite sample with t_arrival <= t <= t_arrival +
+    window, leaving out the samples where ``exclude`` (a mask) is True; NaNs and -1 if none."""
+    t, p = _series(t, p, "pressure")
+    sel = (t >= t_arrival) & (t <= t_arrival + window) & np.isfinite(p)
+    if exclude is not None:
+        sel &= ~np.asarray(exclude, bool)
+    if not sel.any():
+        return float("nan"), float("nan"), -1
+    i = int(np.flatnonzero(sel)[np.argmax(p[sel])])
+    return float(t[i]), float(p[i]), i
+
+
+def time_mean(t, p, lo: float, hi: float) -> float:
+    """Time average of the piecewise-linear curve through the finite samples over [lo, hi]
+    (not the sample mean: digitised curves are sampled densely where they are steep); NaN
+    unless the finite samples span the window."""
+    t, p = _series(t, p, "pressure")
+    ok = np.isfinite(p)
+    t, p = t[ok], p[ok]
+    if t.size < 2 or t[0] > lo or t[-1] < hi or not hi > lo:
+        return float("nan")
+    inner = (t > lo) & (t < hi)
+    tt = np.concatenate([[lo], t[inner], [hi]])
+    pp = np.concatenate([_interp_strict(t, p, np.array([lo])), p[inner],
+                         _interp_strict(t, p, np.array([hi]))])
+    return float(np.sum(0.5 * (pp[1:] + pp[:-1]) * np.diff(tt)) / (hi - lo))
+
+
+def single_sample_spikes(p, k: float = 3.0, floor: float = ARRIVAL_THRESHOLD) -> np.ndarray:
+    """Mask of the samples that stand alone: above (below) both neighbours, and |p_i - m_i| >
+    (k - 1) max(|m_i|, floor), m_i the mean of the two neighbours (both finite). With k = 3:
+    above 3 m_i, or below -m_i; where the neighbours read less than ``floor``, a jump of
+    (k - 1) floor. A step is never a spike, nor the neighbour of one."""
+    p = np.asarray(p, dtype=np.float64).ravel()
+    lo, hi, m = _neighbours(p)
+    with np.errstate(invalid="ignore"):
+        big = np.abs(p - m) > (k - 1.0) * np.maximum(np.abs(m), floor)   # NaN: False
+        return big & ((p > hi) | (p < lo))
+
+
+def _neighbours(p: np.ndarray):
+    """min, max and mean of (p_{i-1}, p_{i+1}), NaN at both ends."""
+    lo, hi, m = (np.full(p.size, np.nan) for _ in range(3))
+    if p.size >= 3:
+        a, b = p[:-2], p[2:]
+        lo[1:-1], hi[1:-1], m[1:-1] = np.minimum(a, b), np.maximum(a, b), 0.5 * (a + b)
+    return lo, hi, m
+
+
+@dataclass
+class Spikiness:
+    """How spiky a probe series is (units of the series)."""
+    samples: int           # finite samples
+    max_jump: float        # largest |p_{i+1} - p_i| between finite neighbours
+    t_max_jump: float      # time of the later sample of that jump
+    spikes_up: int         # single-sample spikes above their neighbours
+    spikes_down: int       # ... below them
+    max_spike: float       # the largest up-spike's value (NaN if none)
+    t_max_spike: float
+
+
+def spikiness(t, p, k: float = 3.0, floor: float = ARRIVAL_THRESHOLD) -> Spikiness:
+    """Sample-to-sample jumps and single-sample spikes (``single_sample_spikes``) of p(t)."""
+    t, p = _series(t, p, "pressure")
+    d = np.abs(np.diff(p))
+    fin = np.isfinite(d)
+    j = int(np.flatnonzero(fin)[np.argmax(d[fin])]) if fin.any() else -1
+    s = single_sample_spikes(p, k, floor)
+    up = s & (p > _neighbours(p)[2])
+    iu = np.flatnonzero(up)
+    ib = iu[np.argmax(p[iu])] if iu.size else -1
+    return Spikiness(samples=int(np.isfinite(p).sum()),
+                     max_jump=float(d[j]) if j >= 0 else float("nan"),
+                     t_max_jump=float(t[j + 1]) if j >= 0 else float("nan"),
+                     spikes_up=int(up.sum()), spikes_down=int((s & ~up).sum()),
+                     max_spike=float(p[ib]) if ib >= 0 else float("nan"),
+                     t_max_spike=float(t[ib]) if ib >= 0 else float("nan"))
