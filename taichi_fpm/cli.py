@@ -231,7 +231,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("case", help="a scene name (scenes/NAME.yaml) or file: dam breaks against "
                                 "Martin & Moyce, solitary waves against Su & Mirie and "
                                 "sqrt(g(H+d)), sloshing (peaks at the pressure points), free "
-                                "sloshing against linear theory")
+                                "sloshing against linear theory, lobovsky_2014 (wall pressure "
+                                "against Lobovsky et al. 2014)")
     run_opts(p)
     p.add_argument("--existing", action="store_true",
                    help="do not run: evaluate the run already in the run folder (--out)")

@@ -254,7 +254,8 @@ def test_lobovsky_data():
         assert t.shape == p.shape and np.all(np.diff(t) >= 0)
         assert t[0] < 0.1 and t[-1] > 6.9
     assert d[1][2].max() == 2.843 and d[3][2].max() == 1.518 and d[4][2].max() == 0.827
-    assert "Lobovsky" in data.source_notes("lobovsky") and "sqrt(g / H)" in data.source_notes("lobovsky")
+    notes = data.source_notes("lobovsky")
+    assert "Lobovsky" in notes and "sqrt(g / H)" in notes
 
 
 def test_arrival_time_of_a_ramp_and_a_step():
@@ -274,7 +275,8 @@ def test_arrival_time_of_a_ramp_and_a_step():
 
 def test_first_peak_in_the_window_after_arrival():
     t = np.linspace(0.0, 4.0, 4001)
-    p = 0.5 * (t > 1.0) + 1.5 * np.exp(-((t - 1.2) / 0.02) ** 2) + 3.0 * np.exp(-((t - 2.0) / 0.02) ** 2)
+    p = (0.5 * (t > 1.0) + 1.5 * np.exp(-((t - 1.2) / 0.02) ** 2)
+         + 3.0 * np.exp(-((t - 2.0) / 0.02) ** 2))
     ta = metrics.arrival_time(t, p)
     tp, pp, i = metrics.first_peak(t, p, ta, window=0.5)
     assert tp == pytest.approx(1.2) and pp == pytest.approx(2.0) and p[i] == pp
@@ -323,3 +325,50 @@ def test_spikiness_counts_single_sample_spikes_not_steps():
     assert not metrics.single_sample_spikes(q)[50]
     assert metrics.spikiness(t[:1], p[:1]).spikes_up == 0
 
+
+def test_lobovsky_scene_parses_with_probes_at_the_sensors():
+    """The shipped scene (parsed only, no simulation): the experiment's tank and column, the
+    three probes on the right wall's face at the sensors' heights, to t* = 6."""
+    from pathlib import Path
+    from taichi_fpm.cases.validate import lobovsky_sensors
+    from taichi_fpm.scene import load_scene
+    s = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lobovsky_2014.yaml")
+    assert s.dimension == 2 and s.container.open_top and s.container.upper[1] >= 0.9
+    assert s.container.lower == (0.0, 0.0) and s.container.upper[0] == data.LOBOVSKY_TANK
+    (b,) = s.fluid_blocks
+    assert b.lower == (0.0, 0.0) and b.upper == (data.LOBOVSKY_L, data.LOBOVSKY_H)
+    assert s.output.pressure_points == [(1.61, 0.003), (1.61, 0.03), (1.61, 0.08)]
+    assert lobovsky_sensors(s) == {0: (1, 0.003), 1: (3, 0.03), 2: (4, 0.08)}
+    assert s.time.end * math.sqrt(9.81 / 0.3) == pytest.approx(6.0, abs=0.01)
+    assert s.discretisation.dx == 0.005
+    moved = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lobovsky_2014.yaml",
+                       ["output.pressure_points=[[1.6, 0.003], [1.61, 0.031]]"])
+    assert lobovsky_sensors(moved) == {}                    # off the wall, off the height
+    assert lobovsky_sensors(load_scene(Path(__file__).resolve().parents[1] / "scenes"
+                                       / "dam_break_2d.yaml")) == {}
+
+
+def test_validate_wall_pressure_on_the_experiment_itself(tmp_path, capsys):
+    """The experiment's own curves as the 'simulation' (sampled at 1000/s): every error 0 to
+    the sampling, no spike; a spike put on sensor 3's peak is reported as one."""
+    from pathlib import Path
+    from taichi_fpm.cases.validate import validate
+    from taichi_fpm.scene import load_scene
+    s = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lobovsky_2014.yaml")
+    rgh = 1000.0 * 9.81 * 0.3
+    t = np.arange(0.0, 1.05, 0.001)
+    ts = t * math.sqrt(9.81 / 0.3)
+    exp = data.load_lobovsky()
+    pr = {"t": t}
+    for k, sensor in enumerate((1, 3, 4)):
+        _, te, pe = exp[sensor]
+        pr[f"p_{k}"] = np.interp(ts, te, pe) * rgh
+    validate(s, pr, tmp_path)
+    text = capsys.readouterr().out
+    assert "Lobovsky" in text and text.count("diff +0.0") + text.count("diff -0.0") >= 7
+    assert (tmp_path / "validation.png").read_bytes()[:4] == b"\x89PNG"
+    i = int(np.argmin(np.abs(ts - 2.774)))
+    pr["p_1"][i] = 5.0 * rgh
+    validate(s, pr, tmp_path)
+    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("3 ")][0]
+    assert "1/0" in line and "yes" in line and "5.000" in line

@@ -1,5 +1,5 @@
 """Plots against the experiments (need matplotlib, imported only here): the dam-break front
-and residual height, and the run-up over H/d."""
+and residual height, the run-up over H/d, and the wall pressure against Lobovsky et al. (2014)."""
 from __future__ import annotations
 
 import math
@@ -99,4 +99,41 @@ def plot_runup(e, R_over_d, path="runup.png", *, label: str = "FPM", title: str 
     ax.legend(loc="upper left", fontsize=9)
     if title:
         ax.set_title(title)
+    return _save(fig, path, dpi)
+
+
+def plot_wall_pressure(t_star, sensors, path="validation.png", *, label: str = "FPM",
+                       title: str | None = None, threshold: float = 0.1,
+                       plateau=(3.2, 5.0), dpi: int = 120):
+    """p* against t* at each wall sensor, simulated (line) over Lobovsky et al. (2014) (black),
+    one panel a sensor. ``sensors``: [(sensor number, z in m, simulated p* series or None)].
+    The vertical scale is the experiment's (a simulated spike above it is named, not drawn
+    to its top); the plateau window is shaded, the arrival threshold dashed.  Needs matplotlib."""
+    from .data import load_lobovsky
+    exp = load_lobovsky()
+    t_star = np.asarray(t_star, dtype=np.float64)
+    fig = _figure((8.0, 2.6 * len(sensors) + 0.6))
+    axes = np.atleast_1d(fig.subplots(len(sensors), 1, sharex=True))
+    for ax, (s, z, p) in zip(axes, sensors):
+        _, te, pe = exp[s]
+        top = 1.4 * max(float(pe.max()), 1.0)
+        ax.plot(te, pe, ".-", color="k", lw=1.0, ms=3, label="Lobovsky et al. (2014)")
+        if p is not None:
+            p = np.asarray(p, dtype=np.float64)
+            ax.plot(t_star, p, "-", color="C0", lw=0.9, label=label)
+            if np.isfinite(p).any() and np.nanmax(p) > top:
+                k = int(np.nanargmax(p))
+                ax.text(0.01, 0.95, f"{label} max p* = {p[k]:.3g} at t* = {t_star[k]:.3f} "
+                        "(off scale)", transform=ax.transAxes, va="top", fontsize=8, color="C0")
+        ax.axvspan(*plateau, color="0.9", zorder=0,
+                   label=f"plateau t* {plateau[0]:.1f}-{plateau[1]:.1f}")
+        ax.axhline(threshold, color="0.5", ls="--", lw=0.7, label=f"arrival p* = {threshold:g}")
+        ax.set_ylim(-0.25 * top / 1.4, top)
+        ax.set_ylabel(r"$p^* = p/\rho g H$")
+        ax.set_title(f"sensor {s}, z = {1000 * z:g} mm", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel(r"$t^* = t\,\sqrt{g/H}$")
+    if title:
+        fig.suptitle(title)
     return _save(fig, path, dpi)

@@ -2,8 +2,10 @@
 
 The case is told by the scene: a solitary-wave paddle (crest, speed, run-up against
 sqrt(g (H + d)) and Su & Mirie), a swayed or rolled tank (pressure peaks per period), a free
-surface with a cosine (free-sloshing period against linear theory), else a dam break (front
-and residual height against Martin & Moyce, and the sloshing after the surge).
+surface with a cosine (free-sloshing period against linear theory), a dam break of Lobovsky
+et al.'s proportions with pressure points on the far wall (the wall pressure against their
+sensors), else a dam break (front and residual height against Martin & Moyce, and the
+sloshing after the surge).
 """
 from __future__ import annotations
 
@@ -12,10 +14,13 @@ import json
 import numpy as np
 
 from ..setup import fluid_height
-from .data import linear_sloshing_period, solitary_speed, su_mirie_runup
-from .metrics import (PAPER_3D_WALL_IMPACTS, crest_speed, crest_time, front_errors,
-                      height_errors, oscillation_period, peaks_per_period, slosh_extrema)
-from .plots import plot_dam_break
+from .data import (LOBOVSKY_H, LOBOVSKY_L, LOBOVSKY_TANK, linear_sloshing_period,
+                   load_lobovsky, solitary_speed, su_mirie_runup)
+from .metrics import (ARRIVAL_THRESHOLD, PAPER_3D_WALL_IMPACTS, PEAK_WINDOW, PLATEAU_WINDOW,
+                      arrival_time, crest_speed, crest_time, first_peak, front_errors,
+                      height_errors, oscillation_period, peaks_per_period,
+                      single_sample_spikes, slosh_extrema, spikiness, time_mean)
+from .plots import plot_dam_break, plot_wall_pressure
 
 
 def validate(scene, pr: dict, out, warn=print) -> None:
@@ -27,6 +32,8 @@ def validate(scene, pr: dict, out, warn=print) -> None:
         _validate_sloshing(scene, pr, out)
     elif any(b.surface_amplitude for b in scene.fluid_blocks):
         _validate_free_sloshing(scene, pr)
+    elif lobovsky_sensors(scene):
+        _validate_wall_pressure(scene, pr, out, warn)
     else:
         _validate_dam_break(scene, pr, out, warn)
 
@@ -132,3 +139,84 @@ def _validate_free_sloshing(scene, pr):
     print(f"\nfree sloshing, L = {L:g} m, h = {h:g} m: first-mode period from the centre of "
           f"mass {T:.4f} s over {n} half-periods; linear theory {T_lin:.4f} s "
           f"({100 * (T / T_lin - 1):+.2f} %)")
+
+
+def lobovsky_sensors(scene) -> dict:
+    """{probe index: (sensor, z in m)}: the pressure points of a 2D dam break of Lobovsky et
+    al.'s proportions (one column L = 2H at the left wall, the tank 1.61/0.3 H long, 1 %) that
+    sit on the far wall at a sensor's height (scaled by H/0.3 m, to 0.1 % of H); {} otherwise."""
+    c, blocks = scene.container, scene.fluid_blocks
+    if scene.dimension != 2 or scene.motions or len(blocks) != 1:
+        return {}
+    b = blocks[0]
+    H, L = b.upper[1] - b.lower[1], b.upper[0] - b.lower[0]
+    if (b.lower[0] != c.lower[0] or b.lower[1] != c.lower[1]
+            or abs(L / H - LOBOVSKY_L / LOBOVSKY_H) > 0.01 * LOBOVSKY_L / LOBOVSKY_H
+            or abs((c.upper[0] - c.lower[0]) / H - LOBOVSKY_TANK / LOBOVSKY_H)
+            > 0.01 * LOBOVSKY_TANK / LOBOVSKY_H):
+        return {}
+    out = {}
+    for k, (x, y) in enumerate(scene.output.pressure_points):
+        for s, (z, _, _) in load_lobovsky().items():
+            if (abs(x - c.upper[0]) <= 1e-3 * H
+                    and abs(y - c.lower[1] - z * H / LOBOVSKY_H) <= 1e-3 * H):
+                out[k] = (s, z)
+    return out
+
+
+def _validate_wall_pressure(scene, pr, out, warn):
+    H = scene.fluid_blocks[0].upper[1] - scene.fluid_blocks[0].lower[1]
+    g = float(np.linalg.norm(scene.gravity))
+    rho_gH = scene.material.density * g * H
+    ts = np.asarray(pr["t"]) * np.sqrt(g / H)
+    exp = load_lobovsky()
+    probes = lobovsky_sensors(scene)
+    thr, win, (lo, hi) = ARRIVAL_THRESHOLD, PEAK_WINDOW, PLATEAU_WINDOW
+    print(f"\nwall pressure against Lobovsky et al. (2014), H = {H:g} m, t* = t sqrt(g/H), "
+          f"p* = p/(rho g H); run to t* = {ts[-1]:.3f}\n"
+          f"arrival: first t* with p* >= {thr:g}; first peak: largest p* in [arrival, arrival "
+          f"+ {win:g}]; plateau: time mean of p* over t* {lo:.1f}-{hi:.1f}")
+    rows, sensors = [], []
+    for k, (s, z) in sorted(probes.items()):
+        p = np.asarray(pr[f"p_{k}"]) / rho_gH
+        _, te, pe = exp[s]
+        a_s, a_e = arrival_time(ts, p), arrival_time(te, pe)
+        spikes = single_sample_spikes(p)
+        (tp_s, pp_s, i_s), (tp_e, pp_e, _) = first_peak(ts, p, a_s), first_peak(te, pe, a_e)
+        m_s, m_e = time_mean(ts, p, lo, hi), time_mean(te, pe, lo, hi)
+        print(f"\nsensor {s}, z = {1000 * z:g} mm (p_{k} at {scene.output.pressure_points[k]})")
+        print(f"  arrival t*       sim {a_s:7.3f}   exp {a_e:7.3f}   diff {a_s - a_e:+.3f}")
+        print(f"  first peak p*    sim {pp_s:7.3f} at t* {tp_s:.3f}{_edge(tp_s, a_s + win, ts)}"
+              f"   exp {pp_e:7.3f} at t* {tp_e:.3f}{_edge(tp_e, a_e + win, te)}   "
+              f"diff {pp_s - pp_e:+.3f} ({100 * (pp_s / pp_e - 1):+.0f} %)")
+        print(f"  plateau mean p*  sim {m_s:7.3f}   exp {m_e:7.3f}   diff {m_s - m_e:+.3f} "
+              f"({100 * (m_s / m_e - 1):+.1f} %)")
+        rows.append((s, spikiness(ts, p), bool(i_s >= 0 and spikes[i_s]),
+                     first_peak(ts, p, a_s, exclude=spikes)))
+        sensors.append((s, z, p))
+    for k in set(range(len(scene.output.pressure_points))) - set(probes):
+        warn(f"p_{k} at {scene.output.pressure_points[k]} is at no sensor: not compared")
+    dts = float(np.median(np.diff(ts))) if ts.size > 1 else float("nan")
+    print(f"\nhow spiky the simulated p* is (a sample every dt* = {dts:.4f}): a spike is one "
+          f"sample above both neighbours and 3x their mean (or below both and minus it; the "
+          f"mean's size floored at {thr:g})")
+    print(f"{'sensor':>6} {'samples':>7} {'largest |dp*| (at t*)':>22} {'spikes up/down':>14} "
+          f"{'largest spike (at t*)':>22} {'peak a spike?':>13} {'peak without spikes':>20}")
+    for s, sp, is_spike, (tq, pq, _) in rows:
+        print(f"{s:>6} {sp.samples:>7} {sp.max_jump:>12.3f} ({sp.t_max_jump:6.3f}) "
+              f"{sp.spikes_up:>7}/{sp.spikes_down:<6} "
+              f"{sp.max_spike:>12.3f} ({sp.t_max_spike:6.3f}) "
+              f"{'yes' if is_spike else 'no':>13} {pq:>10.3f} ({tq:6.3f})")
+    png = out / "validation.png"
+    try:
+        plot_wall_pressure(ts, sensors, path=png, threshold=thr, plateau=(lo, hi),
+                           title=f"{scene.name}: dx = {scene.discretisation.dx:g} m")
+        print(f"\nplot: {png}")
+    except ImportError as e:
+        warn(str(e))
+
+
+def _edge(t_peak, t_end, t):
+    """A note when the 'peak' is the window's last sample: the curve is still rising there."""
+    later = np.asarray(t)[np.asarray(t) > t_peak]
+    return " (window's end: still rising)" if later.size and later[0] > t_end else ""
