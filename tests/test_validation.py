@@ -309,6 +309,10 @@ def test_spikiness_counts_single_sample_spikes_not_steps():
     s = metrics.spikiness(t, p)
     assert (s.spikes_up, s.spikes_down) == (0, 0) and math.isnan(s.max_spike)
     assert s.max_jump == 0.5 and s.t_max_jump == pytest.approx(0.3) and s.samples == 100
+    assert s.median_jump == 0.0
+    assert metrics.spikiness(t, np.sin(t), t_from=0.505).samples == 50   # from t = 0.5 on
+    saw = np.where(np.arange(t.size) % 2, 0.6, 0.4)     # noise: every step 0.2, no lone spike
+    assert metrics.spikiness(t, saw).median_jump == pytest.approx(0.2)
     p[50] = 1.6                                            # 3.2x its neighbours' mean: a spike
     p[60] = 1.4                                            # 2.8x: not one
     p[70] = -0.6                                           # below -mean: a spike down

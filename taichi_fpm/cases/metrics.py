@@ -461,15 +461,21 @@ class Spikiness:
     samples: int           # finite samples
     max_jump: float        # largest |p_{i+1} - p_i| between finite neighbours
     t_max_jump: float      # time of the later sample of that jump
+    median_jump: float     # the median |p_{i+1} - p_i|: the sample-to-sample noise
     spikes_up: int         # single-sample spikes above their neighbours
     spikes_down: int       # ... below them
     max_spike: float       # the largest up-spike's value (NaN if none)
     t_max_spike: float
 
 
-def spikiness(t, p, k: float = 3.0, floor: float = ARRIVAL_THRESHOLD) -> Spikiness:
-    """Sample-to-sample jumps and single-sample spikes (``single_sample_spikes``) of p(t)."""
+def spikiness(t, p, k: float = 3.0, floor: float = ARRIVAL_THRESHOLD,
+              t_from: float = -math.inf) -> Spikiness:
+    """Sample-to-sample jumps and single-sample spikes (``single_sample_spikes``) of p(t) from
+    the last sample before ``t_from`` on (validate: from the arrival, so that the sample that
+    arrives is judged too)."""
     t, p = _series(t, p, "pressure")
+    i0 = max(int(np.searchsorted(t, t_from)) - 1, 0)
+    t, p = t[i0:], p[i0:]
     d = np.abs(np.diff(p))
     fin = np.isfinite(d)
     j = int(np.flatnonzero(fin)[np.argmax(d[fin])]) if fin.any() else -1
@@ -480,6 +486,7 @@ def spikiness(t, p, k: float = 3.0, floor: float = ARRIVAL_THRESHOLD) -> Spikine
     return Spikiness(samples=int(np.isfinite(p).sum()),
                      max_jump=float(d[j]) if j >= 0 else float("nan"),
                      t_max_jump=float(t[j + 1]) if j >= 0 else float("nan"),
+                     median_jump=float(np.median(d[fin])) if fin.any() else float("nan"),
                      spikes_up=int(up.sum()), spikes_down=int((s & ~up).sum()),
                      max_spike=float(p[ib]) if ib >= 0 else float("nan"),
                      t_max_spike=float(t[ib]) if ib >= 0 else float("nan"))

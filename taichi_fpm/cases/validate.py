@@ -185,25 +185,30 @@ def _validate_wall_pressure(scene, pr, out, warn):
         (tp_s, pp_s, i_s), (tp_e, pp_e, _) = first_peak(ts, p, a_s), first_peak(te, pe, a_e)
         m_s, m_e = time_mean(ts, p, lo, hi), time_mean(te, pe, lo, hi)
         print(f"\nsensor {s}, z = {1000 * z:g} mm (p_{k} at {scene.output.pressure_points[k]})")
-        print(f"  arrival t*       sim {a_s:7.3f}   exp {a_e:7.3f}   diff {a_s - a_e:+.3f}")
+        wet = np.isfinite(p)
+        print(f"  arrival t*       sim {a_s:7.3f}   exp {a_e:7.3f}   diff {a_s - a_e:+.3f}"
+              + (f"   (the sim's wall there wet from t* {ts[wet][0]:.3f}; NaN while dry)"
+                 if wet.any() else "   (the sim's wall there never wet)"))
         print(f"  first peak p*    sim {pp_s:7.3f} at t* {tp_s:.3f}{_edge(tp_s, a_s + win, ts)}"
               f"   exp {pp_e:7.3f} at t* {tp_e:.3f}{_edge(tp_e, a_e + win, te)}   "
               f"diff {pp_s - pp_e:+.3f} ({100 * (pp_s / pp_e - 1):+.0f} %)")
         print(f"  plateau mean p*  sim {m_s:7.3f}   exp {m_e:7.3f}   diff {m_s - m_e:+.3f} "
               f"({100 * (m_s / m_e - 1):+.1f} %)")
-        rows.append((s, spikiness(ts, p), bool(i_s >= 0 and spikes[i_s]),
+        rows.append((s, spikiness(ts, p, t_from=a_s), bool(i_s >= 0 and spikes[i_s]),
                      first_peak(ts, p, a_s, exclude=spikes)))
         sensors.append((s, z, p))
     for k in set(range(len(scene.output.pressure_points))) - set(probes):
         warn(f"p_{k} at {scene.output.pressure_points[k]} is at no sensor: not compared")
     dts = float(np.median(np.diff(ts))) if ts.size > 1 else float("nan")
-    print(f"\nhow spiky the simulated p* is (a sample every dt* = {dts:.4f}): a spike is one "
-          f"sample above both neighbours and 3x their mean (or below both and minus it; the "
-          f"mean's size floored at {thr:g})")
-    print(f"{'sensor':>6} {'samples':>7} {'largest |dp*| (at t*)':>22} {'spikes up/down':>14} "
-          f"{'largest spike (at t*)':>22} {'peak a spike?':>13} {'peak without spikes':>20}")
+    print(f"\nhow spiky the simulated p* is from its arrival on (a sample every dt* = "
+          f"{dts:.4f}): dp* between samples; a spike is one sample above both neighbours and 3x "
+          f"their mean (or below both and minus it; the mean's size floored at {thr:g})")
+    print(f"{'sensor':>6} {'samples':>7} {'median |dp*|':>12} {'largest |dp*| (at t*)':>22} "
+          f"{'spikes up/down':>14} {'largest spike (at t*)':>22} {'peak a spike?':>13} "
+          f"{'peak without spikes':>20}")
     for s, sp, is_spike, (tq, pq, _) in rows:
-        print(f"{s:>6} {sp.samples:>7} {sp.max_jump:>12.3f} ({sp.t_max_jump:6.3f}) "
+        print(f"{s:>6} {sp.samples:>7} {sp.median_jump:>12.3f} "
+              f"{sp.max_jump:>12.3f} ({sp.t_max_jump:6.3f}) "
               f"{sp.spikes_up:>7}/{sp.spikes_down:<6} "
               f"{sp.max_spike:>12.3f} ({sp.t_max_spike:6.3f}) "
               f"{'yes' if is_spike else 'no':>13} {pq:>10.3f} ({tq:6.3f})")
