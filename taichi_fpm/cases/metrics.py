@@ -384,7 +384,7 @@ def crest_speed(t, gauges: dict, still: float | None = None) -> float:
 #: sensor's plateau (~0.5) and far below every first peak (0.5-2.8).
 ARRIVAL_THRESHOLD = 0.1
 #: the first peak is the largest p* within this many t* = t sqrt(g/H) after the arrival
-#: (0.5: 87 ms at H = 0.3 m; the experiment's peaks come 0.02-0.26 after it, and the window
+#: (0.5: 87 ms at H = 0.3 m; the experiment's peaks come 0.04 and 0.26 after it, and the window
 #: ends before the plateau window at the upper sensors)
 PEAK_WINDOW = 0.5
 #: the plateau: the water running up and falling back, between the impact and the second rise
