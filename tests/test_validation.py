@@ -242,3 +242,137 @@ def test_slosh_extrema_find_each_wall_in_turn():
     square = np.where((t % 1.0) < 0.5, 0.2, 0.3)            # plateaus of 0.5 s > 2 windows
     sides = [e[2] for e in slosh_extrema(t, square)]
     assert sides and all(a != b for a, b in zip(sides, sides[1:]))
+
+
+# -- Lobovsky et al. (2014) wall pressure ---------------------------------------------------------
+def test_lobovsky_data():
+    d = data.load_lobovsky()
+    assert sorted(d) == [1, 3, 4]
+    assert [d[s][0] for s in (1, 3, 4)] == [0.003, 0.03, 0.08]
+    assert [d[s][1].size for s in (1, 3, 4)] == [61, 119, 58]
+    for z, t, p in d.values():
+        assert t.shape == p.shape and np.all(np.diff(t) >= 0)
+        assert t[0] < 0.1 and t[-1] > 6.9
+    assert d[1][2].max() == 2.843 and d[3][2].max() == 1.518 and d[4][2].max() == 0.827
+    notes = data.source_notes("lobovsky")
+    assert "Lobovsky" in notes and "sqrt(g / H)" in notes
+
+
+def test_arrival_time_of_a_ramp_and_a_step():
+    t = np.arange(0.0, 3.0, 0.013)
+    ramp = np.clip(t - 1.0, 0.0, None)                    # p = t - 1 after t = 1
+    assert metrics.arrival_time(t, ramp) == pytest.approx(1.1, abs=1e-12)
+    assert metrics.arrival_time(t, ramp, threshold=0.5) == pytest.approx(1.5, abs=1e-12)
+    t = np.arange(0.0, 3.0, 0.01)
+    step = np.where(t >= 1.0 - 1e-9, 1.0, 0.0)            # samples 0.99 -> 0, 1.00 -> 1
+    assert metrics.arrival_time(t, step) == pytest.approx(0.99 + 0.1 * 0.01, abs=1e-12)
+    wet = np.where(t < 1.0 - 1e-9, np.nan, 0.8)           # NaN (dry) until wet at 0.8
+    assert metrics.arrival_time(t, wet) == pytest.approx(1.0)
+    assert math.isnan(metrics.arrival_time(t, 0.05 * np.ones_like(t)))
+    # a repeated time on the rise (a digitised vertical stroke) gives that time
+    assert metrics.arrival_time([0.0, 1.0, 1.0, 2.0], [0.0, 0.05, 0.9, 1.0]) == 1.0
+
+
+def test_first_peak_in_the_window_after_arrival():
+    t = np.linspace(0.0, 4.0, 4001)
+    p = (0.5 * (t > 1.0) + 1.5 * np.exp(-((t - 1.2) / 0.02) ** 2)
+         + 3.0 * np.exp(-((t - 2.0) / 0.02) ** 2))
+    ta = metrics.arrival_time(t, p)
+    tp, pp, i = metrics.first_peak(t, p, ta, window=0.5)
+    assert tp == pytest.approx(1.2) and pp == pytest.approx(2.0) and p[i] == pp
+    tp, pp, _ = metrics.first_peak(t, p, ta, window=1.5)     # the later, larger peak
+    assert tp == pytest.approx(2.0) and pp == pytest.approx(3.5)
+    ex = np.abs(t - 1.2) < 0.1                                 # leave the first peak out
+    assert metrics.first_peak(t, p, ta, 0.5, exclude=ex)[1] == pytest.approx(0.5, abs=1e-6)
+    assert metrics.first_peak(t, p, float("nan"))[2] == -1
+
+
+def test_time_mean_of_a_plateau_and_of_an_uneven_curve():
+    t = np.linspace(0.0, 6.0, 601)
+    assert metrics.time_mean(t, np.full(t.size, 0.55), 3.2, 5.0) == pytest.approx(0.55)
+    assert metrics.time_mean(t, t, 3.2, 5.0) == pytest.approx(4.1)       # linear: the midpoint
+    # unevenly sampled: the time mean, not the sample mean (samples crowd where p = 1)
+    tu = np.array([0.0, 3.0, 3.3, 3.31, 3.32, 3.33, 4.0, 6.0])
+    assert metrics.time_mean(tu, np.ones(tu.size), 3.2, 5.0) == pytest.approx(1.0)
+    pu = np.where(tu <= 3.33, 2.0, 0.0)                    # 2 to 3.33, then a ramp to 0 at 4
+    exact = (2.0 * (3.33 - 3.2) + 0.5 * 2.0 * (4.0 - 3.33)) / 1.8
+    assert metrics.time_mean(tu, pu, 3.2, 5.0) == pytest.approx(exact)
+    p = np.full(t.size, 0.55)
+    p[380:390] = np.nan                                    # a gap is bridged
+    assert metrics.time_mean(t, p, 3.2, 5.0) == pytest.approx(0.55)
+    assert math.isnan(metrics.time_mean(t[t < 4.9], p[t < 4.9], 3.2, 5.0))   # ends too soon
+
+
+def test_spikiness_counts_single_sample_spikes_not_steps():
+    t = np.arange(0.0, 1.0, 0.01)
+    p = np.where(t >= 0.3, 0.5, 0.0)                       # a step: no spike, one jump of 0.5
+    s = metrics.spikiness(t, p)
+    assert (s.spikes_up, s.spikes_down) == (0, 0) and math.isnan(s.max_spike)
+    assert s.max_jump == 0.5 and s.t_max_jump == pytest.approx(0.3) and s.samples == 100
+    assert s.median_jump == 0.0
+    assert metrics.spikiness(t, np.sin(t), t_from=0.505).samples == 50   # from t = 0.5 on
+    saw = np.where(np.arange(t.size) % 2, 0.6, 0.4)     # noise: every step 0.2, no lone spike
+    assert metrics.spikiness(t, saw).median_jump == pytest.approx(0.2)
+    p[50] = 1.6                                            # 3.2x its neighbours' mean: a spike
+    p[60] = 1.4                                            # 2.8x: not one
+    p[70] = -0.6                                           # below -mean: a spike down
+    p[10] = 0.25                                           # before the water: 0.25 > 2 x floor
+    p[20] = 0.15                                           # 0.15 < 2 x floor (0.1): not one
+    s = metrics.spikiness(t, p)
+    assert (s.spikes_up, s.spikes_down) == (2, 1)
+    assert s.max_spike == 1.6 and s.t_max_spike == pytest.approx(0.5)
+    assert s.max_jump == pytest.approx(1.1)
+    mask = metrics.single_sample_spikes(p)     # not 69 or 71, whose neighbours' mean is ~0
+    np.testing.assert_array_equal(np.flatnonzero(mask), [10, 50, 70])
+    q = p.copy()
+    q[49] = np.nan                                         # a NaN neighbour: not judged
+    assert not metrics.single_sample_spikes(q)[50]
+    assert metrics.spikiness(t[:1], p[:1]).spikes_up == 0
+
+
+def test_lobovsky_scene_parses_with_probes_at_the_sensors():
+    """The shipped scene (parsed only, no simulation): the experiment's tank and column, the
+    three probes on the right wall's face at the sensors' heights, to t* = 6."""
+    from pathlib import Path
+    from taichi_fpm.cases.validate import lobovsky_sensors
+    from taichi_fpm.scene import load_scene
+    s = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lobovsky_2014.yaml")
+    assert s.dimension == 2 and s.container.open_top and s.container.upper[1] >= 0.9
+    assert s.container.lower == (0.0, 0.0) and s.container.upper[0] == data.LOBOVSKY_TANK
+    (b,) = s.fluid_blocks
+    assert b.lower == (0.0, 0.0) and b.upper == (data.LOBOVSKY_L, data.LOBOVSKY_H)
+    assert s.output.pressure_points == [(1.61, 0.003), (1.61, 0.03), (1.61, 0.08)]
+    assert lobovsky_sensors(s) == {0: (1, 0.003), 1: (3, 0.03), 2: (4, 0.08)}
+    assert s.time.end * math.sqrt(9.81 / 0.3) == pytest.approx(6.0, abs=0.01)
+    assert s.discretisation.dx == 0.005
+    moved = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lobovsky_2014.yaml",
+                       ["output.pressure_points=[[1.6, 0.003], [1.61, 0.031]]"])
+    assert lobovsky_sensors(moved) == {}                    # off the wall, off the height
+    assert lobovsky_sensors(load_scene(Path(__file__).resolve().parents[1] / "scenes"
+                                       / "dam_break_2d.yaml")) == {}
+
+
+def test_validate_wall_pressure_on_the_experiment_itself(tmp_path, capsys):
+    """The experiment's own curves as the 'simulation' (sampled at 1000/s): every error 0 to
+    the sampling, no spike; a spike put on sensor 3's peak is reported as one."""
+    from pathlib import Path
+    from taichi_fpm.cases.validate import validate
+    from taichi_fpm.scene import load_scene
+    s = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lobovsky_2014.yaml")
+    rgh = 1000.0 * 9.81 * 0.3
+    t = np.arange(0.0, 1.05, 0.001)
+    ts = t * math.sqrt(9.81 / 0.3)
+    exp = data.load_lobovsky()
+    pr = {"t": t}
+    for k, sensor in enumerate((1, 3, 4)):
+        _, te, pe = exp[sensor]
+        pr[f"p_{k}"] = np.interp(ts, te, pe) * rgh
+    validate(s, pr, tmp_path)
+    text = capsys.readouterr().out
+    assert "Lobovsky" in text and text.count("diff +0.0") + text.count("diff -0.0") >= 7
+    assert (tmp_path / "validation.png").read_bytes()[:4] == b"\x89PNG"
+    i = int(np.argmin(np.abs(ts - 2.774)))
+    pr["p_1"][i] = 5.0 * rgh
+    validate(s, pr, tmp_path)
+    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("3 ")][0]
+    assert "1/0" in line and "yes" in line and "5.000" in line
