@@ -16,6 +16,14 @@ REMOVED_KEYS = {
     "discretisation.collision_passes": "the collision guard was removed: fluid points closer "
                                        "than discretisation.merge are merged instead "
                                        "(docs/solver-notes.md)",
+    "free_surface.strong_asymmetry": "removed: no scene used it (docs/solver-notes.md, tenth "
+                                     "round)",
+    "free_surface.min_support": "removed: no scene used it; a fluid point without a fit flies "
+                                "ballistically (docs/solver-notes.md, tenth round)",
+    "shifting.sparse": "removed: points without a quadratic fit are never shifted (the old "
+                       "default, skip; docs/solver-notes.md, tenth round)",
+    "solver.volume_correction": "removed: it held n/n0 but drove flow at rest and failed "
+                                "sooner (docs/solver-notes.md, tenth round)",
 }
 
 
@@ -128,15 +136,9 @@ class FreeSurface:
     asymmetry: float = key(0.07, kind="float", nonneg=True,
                            doc="and |sum w (r_j - r_i)| / (h0 sum w) above this "
                                "(0 disables the asymmetry test)")
-    strong_asymmetry: float = key(0.0, kind="float", nonneg=True,
-                                  doc="surface whatever n_i if the asymmetry exceeds this, e.g. 0.11 "
-                                      "(films on walls); 0 disables")
     sparse: float = key(0.80, kind="float", minimum=0.0, maximum=1.0,
                         doc="surface regardless of asymmetry if n_i < sparse n0 "
                             "(thin sheets, drops)")
-    min_support: int = key(0, kind="int", nonneg=True,
-                           doc="a fluid particle with fewer usable neighbours (itself "
-                               "included) flies ballistically, p = 0")
     cone_angle: float = key(45.0, kind="float", minimum=0.0, maximum=89.0, unit="deg",
                             doc="fluid is also surface if the cone of this half-angle pointing "
                                 "away from its neighbours' centroid holds no neighbour within "
@@ -163,10 +165,6 @@ class Shifting:
                        doc="largest shift per step, as a fraction of dx")
     velocity_filter: float = key(0.1, kind="float", minimum=0.0, maximum=1.0,
                                  doc="XSPH-type velocity filter eps (0 = off)")
-    sparse: str = key("skip", kind="str", choices=("correct", "no_correction", "skip"),
-                      doc="particles without a quadratic fit (surface, spray): correct = shift "
-                          "and Taylor-correct the velocity with their (linear) gradient; "
-                          "no_correction = shift only; skip = do not shift them")
 
 
 @dataclass
@@ -199,11 +197,6 @@ class Solver:
                               doc="BiCGSTAB's preconditioner: multigrid = a V-cycle on the cell "
                                   "grid (iterations nearly independent of dx); jacobi = the row "
                                   "scaling alone (docs/method.md §1.7)")
-    volume_correction: float = key(0.0, kind="float", nonneg=True, maximum=1.0,
-                                   doc="density-invariance source in the PPE, c rho/dt^2 (n_ref "
-                                       "- n_i)/n_ref, n_ref the mean interior kernel sum at the "
-                                       "first step (docs/method.md §5.4; 0 = off): counters "
-                                       "volume drift")
     retries: int = key(3, kind="int", nonneg=True,
                        doc="a step whose pressure solve does not converge is redone with half "
                            "the dt, at most this many times; then the run stops")

@@ -30,8 +30,8 @@ def save(path, sim, runner: dict, parameters: dict) -> None:
     from .fields import read_state     # Taichi only when a checkpoint is written
     st = read_state(sim.f)
     meta = {"format": FORMAT, "t": sim.t, "step": sim.step_count, "dt": sim.dt,
-            "escaped": sim.escaped, "too_fast": sim.too_fast, "merged": sim.merged, "retries": sim.retries, "timings": dict(sim.timings),
-            "n_ref": sim.n_ref,
+            "escaped": sim.escaped, "too_fast": sim.too_fast, "merged": sim.merged,
+            "retries": sim.retries, "timings": dict(sim.timings),
             "dimension": sim.dim, "runner": runner, "parameters": parameters}
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
@@ -88,7 +88,5 @@ def restore(sim, ck: dict) -> None:
     sim.escaped, sim.retries = int(meta["escaped"]), int(meta["retries"])
     sim.too_fast = int(meta.get("too_fast", 0))
     sim.merged = int(meta.get("merged", 0))
-    if meta.get("n_ref") is not None:
-        sim.stepper.set_reference_sum(meta["n_ref"])
     sim.kernels.walls.set_bodies(sim.bodies, sim.t, sim.t)
     sim.timings.update(meta["timings"])

@@ -16,11 +16,14 @@ from .weights import pair_weight
 
 #: passes of the merge a step: a cluster of k points needs about log2(k)
 MERGE_PASSES = 4
-#: an interior Laplacian row is well posed if its diagonal is at least this fraction of the
-#: sum of its other coefficients' magnitudes.  Measured on the three kicks of the 2D dam break
-#: (docs/solver-notes.md, tenth round): the kicked rows had 0.039-0.057, every other interior
-#: row 0.166 or more (median 0.41-0.46).
+#: an interior Laplacian row is well posed if its diagonal is at least WELL_POSED of the sum
+#: of its other coefficients' magnitudes, and its coefficients of the diagonal's sign (the
+#: wrong sign for a Laplacian) sum to at most WRONG_SIGN times the diagonal.  Measured on the
+#: four kicks of the 2D dam break (docs/solver-notes.md, tenth round): the kicked rows had
+#: 0.039-0.057 and 2.3-12.2; the other interior rows 0.166 or more and (99.9th percentile)
+#: 1.45 or less, 2.5 once.
 WELL_POSED = 0.1
+WRONG_SIGN = 2.0
 
 
 @ti.data_oriented
@@ -111,10 +114,14 @@ class PointCloud:
             best = -1
             if self.f.state[i].kind == FLUID and self.f.stencil[i] == STENCIL_QUADRATIC and \
                     not self.f.surface[i] and not ballistic(self.f, i):
-                off = 0.0
+                off, wrong = 0.0, 0.0
+                d = self.f.c_lap[i, 0]
                 for k in range(1, self.f.nnbr[i]):
-                    off += ti.abs(self.f.c_lap[i, k])
-                if ti.abs(self.f.c_lap[i, 0]) < WELL_POSED * off:
+                    c = self.f.c_lap[i, k]
+                    off += ti.abs(c)
+                    if c * d > 0.0:
+                        wrong += ti.abs(c)
+                if ti.abs(d) < WELL_POSED * off or wrong > WRONG_SIGN * ti.abs(d):
                     ti.atomic_add(self.f.merged[None], 1)
                     xi, bd = self.f.state[i].x, 1e30
                     for k in range(1, self.f.nnbr[i]):
@@ -206,17 +213,16 @@ class PointCloud:
         """Particle shifting after Xu et al. (2009): dr_i = C alpha sum_j (rbar_i/r_ij)^2 e_ij
         over fluid and wall neighbours closer than 2 dx (e_ij = unit vector from j to i,
         rbar_i their mean distance, alpha = U_max dt); on the free surface only the tangential
-        part. Then the first-order Taylor fix u_i += (dr_i . grad) u_i (at particles without a
-        quadratic fit as ``shifting.sparse`` says)."""
+        part. Then the first-order Taylor fix u_i += (dr_i . grad) u_i.  Only points with a
+        quadratic fit shift: a linear fit's gradient made the Taylor fix kick (§5.1)."""
         coefficient, limit = self.f.prm[None].shift_coefficient, self.f.prm[None].shift_limit
-        dx, guard, sparse = self.f.prm[None].dx, self.f.prm[None].guard, self.f.prm[None].shift_sparse
+        dx, guard = self.f.prm[None].dx, self.f.prm[None].guard
         alpha = self.f.diag[D_UMAX] * dt
         self.f.diag[D_SHIFT_MAX] = 0.0
         for i in range(self.f.n[None]):
             dr = ti.Vector.zero(float, self.dim)
             st = self.f.stencil[i]
-            if self.f.state[i].kind == FLUID and st != STENCIL_NONE and \
-                    (st == STENCIL_QUADRATIC or sparse < 2):
+            if self.f.state[i].kind == FLUID and st == STENCIL_QUADRATIC:
                 xi = self.f.state[i].x
                 R = ti.Vector.zero(float, self.dim)
                 rsum, cnt = 0.0, 0
@@ -245,7 +251,7 @@ class PointCloud:
             if self.f.state[i].kind == FLUID:
                 dr = self.f.dr[i]
                 du = ti.Vector.zero(float, self.dim)
-                if self.f.stencil[i] == STENCIL_QUADRATIC or sparse == 0:
+                if self.f.stencil[i] == STENCIL_QUADRATIC:
                     for k in range(self.f.nnbr[i]):
                         du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
                 self.f.dv[i] = du

@@ -18,13 +18,11 @@ def parameter_struct(dim: int):
     return ti.types.struct(
         dx=float, h0=float, rho=float, nu=float, g=vec,
         weight=i32, mode=i32, pivot=float, min_quadratic=i32, wall_linear=i32,
-        n0=float, beta=float, sparse=float, asymmetry=float, strong=float, min_wet=i32,
+        n0=float, beta=float, sparse=float, asymmetry=float, min_wet=i32,
         cone=float, cone_all=i32, cone_fluid=i32, cone_spray=float,
-        guard=float, slip=i32, extrapolate=i32, min_support=i32, volume=float, clamp=i32,
-        n_ref=float,
+        guard=float, slip=i32, extrapolate=i32, clamp=i32,
         speed_limit=float, cfl_h0=float, cfl_ballistic=float, shifting=i32,
-        shift_coefficient=float, shift_limit=float, shift_sparse=i32, velocity_filter=float,
-        merge=float)
+        shift_coefficient=float, shift_limit=float, velocity_filter=float, merge=float)
 
 
 @ti.data_oriented
@@ -155,7 +153,7 @@ class Fields:
         self.open_top = ti.field(ti.i32, shape=())
 
     def set_parameters(self, values: dict):
-        """Fill the parameter struct (``Parameters.kernel_values()``, plus ``n_ref``)."""
+        """Fill the parameter struct (``Parameters.kernel_values()``)."""
         for k, v in values.items():
             getattr(self.prm, k)[None] = v
 

@@ -32,7 +32,6 @@ class Parameters:
     beta: float
     sparse: float
     asymmetry: float
-    strong: float
     min_wet: int
     cone: float                # cos of the empty cone's half-angle; -2 = no cone test
     cone_all: int
@@ -42,8 +41,6 @@ class Parameters:
     guard: float               # penetration guard distance, m
     slip: int                  # walls carry the fluid's tangential velocity in div u~
     extrapolate: int           # wall rows: extrapolated pressure (1) or Neumann (0)
-    min_support: int           # fewer usable points: ballistic
-    volume: float              # density-invariance source coefficient (0 = off)
     clamp: int                 # negative pressures set to 0 before the projection
     # point cloud (docs/method.md §5)
     speed_limit: float         # fluid faster than this leaves the flow (0 = never)
@@ -52,7 +49,6 @@ class Parameters:
     shifting: int              # particle shifting on
     shift_coefficient: float
     shift_limit: float         # largest shift a step, m
-    shift_sparse: int          # 0 correct, 1 no_correction, 2 skip
     velocity_filter: float
     merge: float               # fluid points closer than this are merged, m (0 = never)
 
@@ -75,19 +71,17 @@ class Parameters:
             min_quadratic=int(math.ceil(d.quadratic_margin * nb)),
             wall_linear=int(d.wall_basis == "linear"),
             n0=n0, beta=fs.beta, sparse=fs.sparse, asymmetry=fs.asymmetry,
-            strong=fs.strong_asymmetry if fs.strong_asymmetry > 0 else 1e30,
             min_wet=fs.min_wet,
             cone=math.cos(math.radians(fs.cone_angle)) if fs.cone_angle > 0 else -2.0,
             cone_all=int(fs.cone_directions == "all"),
             cone_fluid=int(fs.cone_directions == "fluid"), cone_spray=fs.cone_spray,
             guard=d.wall_guard * d.dx, slip=int(d.wall_slip),
-            extrapolate=int(d.wall_pressure == "extrapolated"), min_support=fs.min_support,
-            volume=scene.solver.volume_correction, clamp=int(scene.solver.clamp_negative),
+            extrapolate=int(d.wall_pressure == "extrapolated"),
+            clamp=int(scene.solver.clamp_negative),
             speed_limit=speed_limit, cfl_h0=scene.time.cfl * scene.h0,
             cfl_ballistic=scene.time.cfl_ballistic,
             shifting=int(sh.enabled), shift_coefficient=sh.coefficient,
             shift_limit=sh.limit * d.dx,
-            shift_sparse=("correct", "no_correction", "skip").index(sh.sparse),
             velocity_filter=sh.velocity_filter, merge=d.merge * d.dx)
 
     def kernel_values(self) -> dict:

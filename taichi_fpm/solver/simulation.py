@@ -59,7 +59,7 @@ class Simulation:
         self.speed_limit = self._speed_limit()
         self.params = Parameters.from_scene(scene, self.n0, self.speed_limit,
                                             backend.current().precision)
-        self.f.set_parameters(dict(self.params.kernel_values(), n_ref=self.n0))
+        self.f.set_parameters(self.params.kernel_values())
         self.f.diag.fill(0)
         load_state(self.f, P.x, P.kind, P.normal, anchor=P.anchor, body=P.body)
         k.walls.set_geometry(self.geometry)
@@ -78,11 +78,6 @@ class Simulation:
     def timings(self) -> dict:
         """Seconds spent in each phase of the step (``step.PHASES``) so far."""
         return self.stepper.timings
-
-    @property
-    def n_ref(self):
-        """The volume correction's reference kernel sum (None until the first step sets it)."""
-        return self.stepper.n_ref
 
     def close(self) -> None:
         """Give the kernel set back now (it is given back anyway when the simulation is

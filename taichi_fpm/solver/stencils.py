@@ -290,4 +290,4 @@ def ballistic(f: ti.template(), i) -> ti.i32:
     """Too thinly supported for a pressure gradient (no fit, or fewer usable points than
     ``free_surface.min_support``: a splash or a detached tip): it flies under gravity alone
     with p = 0."""
-    return f.stencil[i] == STENCIL_NONE or f.n_usable[i] < f.prm[None].min_support
+    return f.stencil[i] == STENCIL_NONE

@@ -83,7 +83,6 @@ class TimeStep:
         self.timings = {k: 0.0 for k in PHASES}
         self.merged = 0       # points merged in the last attempt
         self.ill_posed = 0    # interior rows found ill posed in the last attempt
-        self.n_ref = None     # reference kernel sum of the volume correction (first step)
 
     @contextmanager
     def phase(self, name: str):
@@ -142,8 +141,6 @@ class TimeStep:
         self.k.velocity.intermediate_velocity(dt)
 
     def pressure_rows(self, dt: float) -> None:
-        if self.p.volume > 0 and self.n_ref is None:
-            self.set_reference_sum()
         self.k.rows.right_sides(dt)
         self.k.rows.assemble()
 
@@ -209,19 +206,3 @@ class TimeStep:
             info.fast, info.fast_id = int(diag[D_FAST]), int(diag[D_FAST_AT])
             info.fast_speed = float(diag[D_FAST_SPEED])
         return info
-
-    def set_reference_sum(self, value: float = None) -> None:
-        """The kernel sum the volume correction keeps (``Fields.prm.n_ref``): ``value``, or the
-        mean over interior fluid now, at the first step.  Not the lattice n0: wall particles
-        sit dx/2 from the first fluid row, so a resting cloud already sums to more than n0 near
-        walls."""
-        f = self.k.f
-        if value is None:
-            n = f.n[None]
-            kind = f.state.kind.to_numpy()[:n]
-            interior = (kind == FLUID) & (f.surface.to_numpy()[:n] == 0)
-            value = float(f.nsum.to_numpy()[:n][interior].mean())
-            self.log(f"volume correction: reference kernel sum {value:.6g} "
-                     f"({value / self.p.n0:.4f} n0)")
-        self.n_ref = value
-        f.prm.n_ref[None] = value

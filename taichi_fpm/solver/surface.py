@@ -6,9 +6,6 @@ cloud is disordered (docs/method.md §4), so a particle is free surface when
 
     n_i < sparse n0                                     (clearly thin: sheets, drops), or
     n_i < beta n0  and  |sum_j w_ij (r_j - r_i)| / (h0 sum_j w_ij) > asymmetry,   or
-    that asymmetry > strong_asymmetry whatever n_i (a film one particle thick on a wall has
-    n_i = 0.97 n0 -- the wall and its dummies fill it -- and asymmetry 0.12; interior
-    particles stay below 0.035 on a lattice, 0.062 at 30 % jitter), or
     (fluid only) the cone of half-angle ``cone_angle`` around -m, m = sum_j w_ij (r_j - r_i),
     holds no counted neighbour within h0: the particle faces empty space (a film on a wall).
     Options test the cone away from the fluid neighbours alone too (``cone_directions``), and
@@ -71,8 +68,8 @@ class SurfaceDetector:
         a = m.norm() / (h0 * ti.max(s, 1e-30))
         n0 = self.f.prm[None].n0
         surf = 0
-        if s < self.f.prm[None].sparse * n0 or (s < self.f.prm[None].beta * n0 and a > self.f.prm[None].asymmetry) \
-                or a > self.f.prm[None].strong:
+        if s < self.f.prm[None].sparse * n0 or \
+                (s < self.f.prm[None].beta * n0 and a > self.f.prm[None].asymmetry):
             surf = 1
         return s, g, surf, nfluid, m, mf, a
 

@@ -33,13 +33,9 @@ class PressureRows:
 
     @ti.kernel
     def right_sides(self, dt: float):
-        """Row types and right sides of Eq. 7 (Eq. 9 at walls), and the warm start p^n.
-        ``solver.volume_correction`` = c > 0 adds the density-invariance source
-        c rho/dt^2 (n_ref - n_i)/n_ref to interior rows (docs/method.md §5): where particles
-        have crowded (n_i > n_ref) the pressure rises and spreads them."""
+        """Row types and right sides of Eq. 7 (Eq. 9 at walls), and the warm start p^n."""
         f, rho = self.f.prm[None].g, self.f.prm[None].rho
-        extrapolate, volume = self.f.prm[None].extrapolate, self.f.prm[None].volume
-        n0 = self.f.prm[None].n_ref
+        extrapolate = self.f.prm[None].extrapolate
         for c in ti.static([D_SURFACE, D_FALLBACK, D_FALLBACK_INTERIOR, D_BALLISTIC, D_DRY,
                             D_NSUM, D_NINTERIOR]):
             self.f.diag[c] = 0.0
@@ -65,8 +61,6 @@ class PressureRows:
                     for k in range(self.f.nnbr[i]):
                         div += self.f.c_grad[i, k].dot(self.f.u_tilde[self.f.nbr[i, k]])
                     rhs = rho / dt * div
-                    if volume > 0.0:
-                        rhs += volume * rho / (dt * dt) * (n0 - self.f.nsum[i]) / n0
                     # rounded to 2^-20, so the atomic f64 sum is exact in any order (runs
                     # reproduce their diagnostics bit for bit)
                     self.f.diag[D_NSUM] += ti.round(self.f.nsum[i] * 1048576.0) / 1048576.0
