@@ -32,7 +32,7 @@ def test_load_scene_takes_overrides_as_a_mapping_or_as_set_strings():
 def test_check_reports_the_particles_and_their_neighbours():
     scene = fpm.load_scene(TANK, {"discretisation.dx": 0.02})
     r = fpm.check(scene)
-    assert r.counts == {"fluid": 200, "wall": 51, "dummy": 177, "escaped": 0}
+    assert r.counts == {"fluid": 200, "wall": 51, "dummy": 177, "escaped": 0, "merged": 0}
     # an interior lattice particle sees the 25 points (i, j) with i^2 + j^2 < 9 (itself
     # included); next to walls more (wall rows at dx/2, dummies); every one enough for a
     # quadratic fit (12 points)

@@ -135,7 +135,8 @@ def test_kicks_beyond_the_budget_stop_the_run_as_diverging():
     sim.step()
     st = sim.state()
     fl = np.flatnonzero(st["kind"] == FLUID)
-    for k in fl[:3]:
+    top = fl[np.argsort(-st["x"][fl, 1])[:9:4]]   # three of the top row, apart: thrown into
+    for k in top:                                 # the air, they meet no point to merge with
         sim.f.state.v[int(k)] = [0.0, 60.0]
     with pytest.raises(SimulationError, match=r"more than solver\.max_too_fast = 0\.01") as e:
         sim.step()

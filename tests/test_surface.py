@@ -24,7 +24,7 @@ def _flags(detector, x, cone_spray):
     s = load(c, x, np.full(len(x), FLUID), radius=RATIO * DX)
     n0 = lattice_kernel_sum(2, RATIO, "gaussian")
     configure(c.f, RATIO * DX, "gaussian", "diffuse", n0=n0, beta=0.5, sparse=0.0,
-              asymmetry=0.07, min_wet=6, strong=1e30, cone=math.cos(math.radians(45.0)),
+              asymmetry=0.07, min_wet=6, cone=math.cos(math.radians(45.0)),
               cone_all=0, cone_fluid=0, cone_spray=cone_spray)
     detector.detect(cones=True)
     surf = c.f.surface.to_numpy()[:len(x)]

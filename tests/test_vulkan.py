@@ -52,7 +52,7 @@ import pytest
 
 import vulkan_cases as vc
 from taichi_fpm.cases.metrics import front_errors, height_errors
-from taichi_fpm.constants import FLUID, WALL
+from taichi_fpm.constants import ESCAPED, FLUID, MERGED, WALL
 from taichi_fpm.runs.probe_log import read_probes
 from taichi_fpm.solver import device
 
@@ -158,7 +158,11 @@ def test_hydrostatic_tank_in_f32_on_vulkan_is_the_cpus(vk, cpu, name):
 def test_dam_break_front_and_height_on_vulkan_are_the_cpus(vk, cpu):
     a, b = cpu.res["dam2d"], vk.res["dam2d"]
     assert b["converged"].all() and b["t"] >= vc.DAM_END - 1e-9
-    assert (b["kind"] == FLUID).sum() == (a["kind"] == FLUID).sum() == 200   # none escaped
+    # none escaped; points merge where the cloud packs at the impact (measured 3 on each
+    # backend); at most 2 % of the fluid
+    for r in (a, b):
+        assert not (r["kind"] == ESCAPED).any()
+        assert (r["kind"] == MERGED).sum() <= 4, (r["kind"] == MERGED).sum()
     fa, fb = (front_errors(r["times"], r["front"], L, G) for r in (a, b))
     ha, hb = (height_errors(r["times"], r["height"], L, G) for r in (a, b))
     # through the far-wall impact: every station up to the wall (Z = 4) is reached

@@ -59,9 +59,10 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     ======================  ===========================  ================================
     state sorted backup     3 x ((3d + 1) F + 4 I)       3 x (56 + 16) = 216
       (Particle: x v normal p, kind id anchor body)
-    index_of nnbr active    10 I                         40
+    index_of nnbr active    11 I                         44
     stencil n_usable row
-    surface; cell_id perm
+    surface partner;
+    cell_id perm
     (neighbours.py) mg_cell
     nbr                     K I                          216
     c_grad, c_lap, c_row    (d + 2) K F                  1728
@@ -73,13 +74,13 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
       nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 2848 bytes; 3D f64 at ratio 3 (K = 189): 10044 bytes.  Plus, per
+    2D f64 at ratio 3: 2852 bytes; 3D f64 at ratio 3 (K = 189): 10048 bytes.  Plus, per
     particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`.
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
-    return (3 * struct + 10 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
+    return (3 * struct + 11 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
             + 12 * F + (4 * d + 1) * F)
 
 
