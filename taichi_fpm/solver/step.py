@@ -2,8 +2,10 @@
 sub-steps in the paper's order:
 
   1. walls to t^{n+1}, fluid moved by Eq. 3 with the penetration guard;
-  2. neighbour search at the new positions (the particles are reordered into cell order);
-  3. free surface (Eqs. 28-29) and wet/dry walls, then the MLS stencils;
+  2. neighbour search at the new positions (the particles are reordered into cell order), and
+     fluid points closer than the merge distance merged (docs/method.md §1.12);
+  3. free surface (Eqs. 28-29) and wet/dry walls, then the MLS stencils; a point whose Poisson
+     row is not well posed is merged into its nearest neighbour and the three are rebuilt;
   4. intermediate velocity (Eq. 4);
   5. pressure rows (Eq. 7, Eq. 9 at walls) and BiCGSTAB, warm-started from p^n;
   6. projection (Eq. 5), then the point-cloud guards and corrections.
@@ -53,14 +55,13 @@ class StepInfo:
     merged: int = 0        # fluid points merged into a neighbour in this step
     ill_posed: int = 0     # interior rows found not well posed (then merged away)
     min_gap: float = 0.0   # smallest distance between two fluid points at the stencils, m
+    min_gap_dx: float = 0.0  # the same in dx
     fast: int = 0          # fluid faster than solver.max_speed, removed in this step
     fast_id: int = -1
     fast_speed: float = 0.0
     umax_held: float = 0.0  # max speed of fluid with a stencil
     free_rate: float = 0.0  # max speed / allowed move of a ballistic particle (1/s)
     timings: dict = field(default_factory=dict)
-
-    min_gap_dx: float = 0.0  # the same in dx
 
     def record(self) -> dict:
         return {"step": self.step, "t": self.t, "dt": self.dt, "ppe_iterations": self.ppe.iterations,
@@ -108,7 +109,7 @@ class TimeStep:
 
     def merge_points(self) -> int:
         """Merge fluid points that came closer than ``discretisation.merge`` (docs/method.md
-        §5); the number merged.  Also measures the smallest gap between fluid points."""
+        §1.12); the number merged.  Also measures the smallest gap between fluid points."""
         return self.k.cloud.merge_close(self.k.cells, self.p.h0)
 
     def detect_surface(self) -> None:
