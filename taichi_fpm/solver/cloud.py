@@ -19,11 +19,11 @@ MERGE_PASSES = 4
 #: an interior Laplacian row is well posed if its diagonal is at least WELL_POSED of the sum
 #: of its other coefficients' magnitudes, and its coefficients of the diagonal's sign (the
 #: wrong sign for a Laplacian) sum to at most WRONG_SIGN times the diagonal.  Measured on the
-#: four kicks of the 2D dam break (docs/solver-notes.md, tenth round): the kicked rows had
-#: 0.039-0.057 and 2.3-12.2; the other interior rows 0.166 or more and (99.9th percentile)
-#: 1.45 or less, 2.5 once.
+#: five kicks of the 2D dam break (docs/solver-notes.md, tenth round): the kicked rows had
+#: q = 0.039-0.057, or wrong-sign sums of 1.97-12.2; the other interior rows of those steps
+#: q >= 0.166 and wrong-sign sums <= 1.45 at the 99.9th percentile (2.5 once).
 WELL_POSED = 0.1
-WRONG_SIGN = 2.0
+WRONG_SIGN = 1.6
 
 
 @ti.data_oriented
