@@ -58,14 +58,14 @@ def test_the_impact_and_the_run_up_kick_no_particle(run):
 def test_the_cloud_stays_healthy(run):
     """Merging keeps every pair at least discretisation.merge (0.5 dx) apart at the stencils
     (the acceptance value for coincident points is 0.05 dx).  Fallback fits: measured on
-    2026-12-16 to 0.6 s, 1.7 % of the fluid-steps in all (the surface's linear fits) and
-    0.016 % inside the water (a p = 0 row there; at most 2 in a step).  Bounds: twice the
+    2026-12-16 (6f9c1b2) to 0.6 s, 1.6 % of the fluid-steps in all (the surface's linear fits)
+    and 0.019 % inside the water (a p = 0 row there; at most 2 in a step).  Bounds: twice the
     total, and one fluid-step in a thousand inside the water: room for the cloud's variation
     from one commit to the next, not for a new way to lose the quadratic fit."""
     t, front, height, infos = run
     assert min(i.min_gap_dx for i in infos) >= 0.5 * (1 - 1e-9)
     fluid = 800
-    assert np.mean([i.fallback for i in infos]) / fluid <= 0.034
+    assert np.mean([i.fallback for i in infos]) / fluid <= 0.032
     assert np.mean([i.fallback_interior for i in infos]) / fluid <= 0.001
 
 
