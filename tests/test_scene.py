@@ -108,6 +108,18 @@ def test_unknown_key_suggests_nearest(tmp_path):
            "did you mean 'support_ratio'")
 
 
+@pytest.mark.parametrize("section,key,said", [
+    ("discretisation", "collision", "discretisation.merge"),
+    ("free_surface", "strong_asymmetry", "no scene used it"),
+    ("solver", "volume_correction", "removed"),
+    ("shifting", "sparse", "never shifted"),
+])
+def test_a_removed_key_says_what_happened_to_it(tmp_path, section, key, said):
+    d = base()
+    d.setdefault(section, {})[key] = 0.5 if key != "sparse" else "skip"
+    refuse(tmp_path, d, f"{section}.{key}", "no longer a key", said)
+
+
 def test_unknown_top_level_key_suggests_nearest(tmp_path):
     d = base(fluid_block=[{"lower": [0, 0], "upper": [1, 1]}])
     refuse(tmp_path, d, "fluid_block", "unknown key", "did you mean 'fluid_blocks'")
