@@ -30,11 +30,12 @@ pool.reserve(3, 20_000, 20_000)
 # heaviest ones first (longest-first scheduling). Measured from a cold cache with
 # `pytest --durations=0`, 2026-12-16 (kernel sets shared): sweep_cluster 75 s (in subprocesses:
 # each of its 11 runs spends ~4 s building its kernels), solver_3d 70 s, api 34, failures 21,
-# mls 19, moving_walls 18, cli 16; every other module is under 10 s.
+# mls 19, moving_walls 18, cli 16; then dam_break 20 s (the coarse case to 0.6 s) and outputs
+# 20 s (measured at ee61db5); every other module is under 10 s.
 # test_vulkan first of all: its child process (the Vulkan cases, ~1-2 minutes on a software
 # device) then runs beside the rest of the suite.
 HEAVY_FIRST = ("test_vulkan", "test_sweep_cluster", "test_solver_3d", "test_api", "test_failures",
-               "test_mls", "test_moving_walls", "test_cli")
+               "test_mls", "test_moving_walls", "test_cli", "test_dam_break", "test_outputs")
 
 
 def pytest_collection_modifyitems(items):
