@@ -50,7 +50,8 @@ class PointCloud:
     def merge_close(self, cells, radius: float, passes: int = MERGE_PASSES) -> int:
         """Merge fluid points closer than the merge distance, pass by pass (mutual nearest
         pairs, then the neighbour lists again), until none is left or ``passes``; returns
-        the number merged.  With a merge distance of 0 it only measures D_MIN_GAP.  ``cells``: the :class:`~.neighbours.CellList` that built the lists."""
+        the number merged.  With a merge distance of 0 it only measures D_MIN_GAP.
+        ``cells``: the :class:`~.neighbours.CellList` that built the lists."""
         merged = 0
         for k in range(passes + 1):
             self.nearest_partners()      # the last pass only measures D_MIN_GAP
