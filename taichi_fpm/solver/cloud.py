@@ -67,21 +67,45 @@ class PointCloud:
         """For each fluid point, its nearest fluid neighbour closer than the merge distance
         (``partner``, -1 if none), from the neighbour lists at the new positions; and the
         smallest distance between two fluid points (D_MIN_GAP, h0 if none is closer)."""
-        r2 = self.f.prm[None].merge ** 2
-        self.f.diag[D_MIN_GAP] = self.f.prm[None].h0
+        r2, h0 = self.f.prm[None].merge ** 2, self.f.prm[None].h0
+        self.f.diag[D_MIN_GAP] = h0
         for i in range(self.f.n[None]):
-            best, bd, near = -1, r2, self.f.prm[None].h0 ** 2
+            best = -1
             if self.f.state[i].kind == FLUID:
-                xi = self.f.state[i].x
-                for k in range(1, self.f.nnbr[i]):
-                    j = self.f.nbr[i, k]
-                    if self.f.state[j].kind == FLUID:
-                        d2 = (self.f.state[j].x - xi).norm_sqr()
-                        near = ti.min(near, d2)
-                        if d2 < bd or (d2 == bd and j < best):
-                            best, bd = j, d2
-                ti.atomic_min(self.f.diag[D_MIN_GAP], ti.sqrt(near))
+                j, d2 = self.nearest_fluid(i)
+                ti.atomic_min(self.f.diag[D_MIN_GAP], ti.sqrt(ti.min(d2, h0 * h0)))
+                if d2 < r2:
+                    best = j
             self.f.partner[i] = best
+
+    @ti.func
+    def nearest_fluid(self, i):
+        """The nearest fluid neighbour of i (the lowest index of a tie) and its squared
+        distance; (-1, 1e30) if it has none."""
+        best, bd = -1, 1e30
+        xi = self.f.state[i].x
+        for k in range(1, self.f.nnbr[i]):
+            j = self.f.nbr[i, k]
+            d2 = (self.f.state[j].x - xi).norm_sqr()
+            if self.f.state[j].kind == FLUID and (d2 < bd or (d2 == bd and j < best)):
+                best, bd = j, d2
+        return best, bd
+
+    @ti.func
+    def merge_into(self, keep, gone, guard):
+        """Point ``gone`` merges into ``keep``: the midpoint (put back to the guard if a
+        corner's midpoint is inside it), the mean velocity and pressure; ``gone`` becomes
+        MERGED, out of the flow."""
+        x = 0.5 * (self.f.state[keep].x + self.f.state[gone].x)
+        v = 0.5 * (self.f.state[keep].v + self.f.state[gone].v)
+        x, v, hit = guarded(self.f, x, v, guard)
+        self.f.state[keep].x = x
+        self.f.state[keep].v = v
+        self.f.state[keep].p = 0.5 * (self.f.state[keep].p + self.f.state[gone].p)
+        self.f.state[gone].kind = MERGED
+        self.f.state[gone].v = ti.Vector.zero(float, self.dim)
+        self.f.state[gone].p = 0.0
+        ti.atomic_add(self.f.count[None], 1)
 
     @ti.kernel
     def merge_pairs(self) -> ti.i32:
@@ -89,28 +113,19 @@ class PointCloud:
         velocity and pressure; j becomes MERGED (out of the flow).  Mutual pairs are disjoint,
         so the pairs merge in parallel with no race.  Returns the number merged."""
         guard = self.f.prm[None].guard
-        self.f.merged[None] = 0
+        self.f.count[None] = 0
         for i in range(self.f.n[None]):
             j = self.f.partner[i]
             if j > i and self.f.partner[j] == i:
-                x = 0.5 * (self.f.state[i].x + self.f.state[j].x)
-                v = 0.5 * (self.f.state[i].v + self.f.state[j].v)
-                x, v, hit = guarded(self.f, x, v, guard)   # a corner's midpoint may be inside
-                self.f.state[i].x = x
-                self.f.state[i].v = v
-                self.f.state[i].p = 0.5 * (self.f.state[i].p + self.f.state[j].p)
-                self.f.state[j].kind = MERGED
-                self.f.state[j].v = ti.Vector.zero(float, self.dim)
-                self.f.state[j].p = 0.0
-                ti.atomic_add(self.f.merged[None], 1)
-        return self.f.merged[None]
+                self.merge_into(i, j, guard)
+        return self.f.count[None]
 
     @ti.kernel
     def ill_posed_partners(self) -> ti.i32:
         """Interior fluid points whose Laplacian row (Eq. 7) is not well posed (WELL_POSED)
         get their nearest fluid neighbour as ``partner`` (-1 for every other point); returns
         how many there are."""
-        self.f.merged[None] = 0
+        self.f.count[None] = 0
         for i in range(self.f.n[None]):
             best = -1
             if self.f.state[i].kind == FLUID and self.f.stencil[i] == STENCIL_QUADRATIC and \
@@ -123,15 +138,10 @@ class PointCloud:
                     if c * d > 0.0:
                         wrong += ti.abs(c)
                 if ti.abs(d) < WELL_POSED * off or wrong > WRONG_SIGN * ti.abs(d):
-                    ti.atomic_add(self.f.merged[None], 1)
-                    xi, bd = self.f.state[i].x, 1e30
-                    for k in range(1, self.f.nnbr[i]):
-                        j = self.f.nbr[i, k]
-                        d2 = (self.f.state[j].x - xi).norm_sqr()
-                        if self.f.state[j].kind == FLUID and (d2 < bd or (d2 == bd and j < best)):
-                            best, bd = j, d2
+                    ti.atomic_add(self.f.count[None], 1)
+                    best, d2 = self.nearest_fluid(i)
             self.f.partner[i] = best
-        return self.f.merged[None]
+        return self.f.count[None]
 
     @ti.kernel
     def merge_ill_posed(self) -> ti.i32:
@@ -140,7 +150,7 @@ class PointCloud:
         chose j and j is not itself ill-posed with another partner.  So each j takes one
         point, and the merges run in parallel without races.  Returns the number merged."""
         guard = self.f.prm[None].guard
-        self.f.merged[None] = 0
+        self.f.count[None] = 0
         for i in range(self.f.n[None]):
             j = self.f.partner[i]
             if j >= 0:
@@ -150,17 +160,8 @@ class PointCloud:
                     if c < i and self.f.partner[c] == j:
                         ok = False
                 if ok:
-                    x = 0.5 * (self.f.state[i].x + self.f.state[j].x)
-                    v = 0.5 * (self.f.state[i].v + self.f.state[j].v)
-                    x, v, hit = guarded(self.f, x, v, guard)
-                    self.f.state[j].x = x
-                    self.f.state[j].v = v
-                    self.f.state[j].p = 0.5 * (self.f.state[i].p + self.f.state[j].p)
-                    self.f.state[i].kind = MERGED
-                    self.f.state[i].v = ti.Vector.zero(float, self.dim)
-                    self.f.state[i].p = 0.0
-                    ti.atomic_add(self.f.merged[None], 1)
-        return self.f.merged[None]
+                    self.merge_into(j, i, guard)
+        return self.f.count[None]
 
     @ti.kernel
     def speeds(self):

@@ -127,7 +127,7 @@ class Fields:
         self.dr = ti.Vector.field(dim, float, shape=capacity)
         self.dv = ti.Vector.field(dim, float, shape=capacity)
         self.partner = ti.field(ti.i32, shape=capacity)  # nearest fluid point closer than merge
-        self.merged = ti.field(ti.i32, shape=())          # points merged in this step
+        self.count = ti.field(ti.i32, shape=())   # what a point-cloud kernel counts and returns
         self.diag = ti.field(float, shape=N_DIAG)                    # per-step diagnostics
 
         # Analytic geometry (penetration guard): container box and obstacle boxes

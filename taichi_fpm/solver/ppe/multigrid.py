@@ -83,12 +83,16 @@ class CellMultigrid:
         return v
 
     @ti.func
-    def linear(self, v, level):
-        n = self.f.mg_n[level]
+    def row_major(self, v, n):
+        """Linear index of cell v in a grid of n cells per axis (x fastest)."""
         idx = v[self.dim - 1]
         for a in ti.static(range(self.dim - 2, -1, -1)):
             idx = idx * n[a] + v[a]
         return idx
+
+    @ti.func
+    def linear(self, v, level):
+        return self.row_major(v, self.f.mg_n[level])
 
     @ti.func
     def inside(self, v, level) -> ti.i32:
@@ -128,12 +132,7 @@ class CellMultigrid:
     @ti.func
     def grid_index(self, v):
         """Linear index in the neighbour search's grid of level-1 cell v."""
-        g = v + self.f.mg_box[0]
-        n = self.f.grid_n[None]
-        idx = g[self.dim - 1]
-        for a in ti.static(range(self.dim - 2, -1, -1)):
-            idx = idx * n[a] + g[a]
-        return idx
+        return self.row_major(v + self.f.mg_box[0], self.f.grid_n[None])
 
     # -- setup: the Galerkin operators of every level -------------------------------------------
     @ti.kernel
