@@ -2,6 +2,7 @@
 Taichi on the CPU), a failed driver query names no device and never raises, and the run
 folder records it (tests/test_outputs.py checks the log and summary.json of a CPU run;
 tests/test_vulkan.py those of a Vulkan run)."""
+import pytest
 import taichi as ti
 
 from taichi_fpm.solver import backend, device
@@ -15,7 +16,47 @@ def test_the_cpu_backend_names_the_cpu_model_and_threads():
     assert be.describe().startswith(f"taichi arch {be.arch} on {be.device}, the CPU")
     assert be.record() == {"requested": "cpu", "arch": be.arch, "precision": "f64",
                            "device": be.device, "device_kind": "cpu",
-                           "device_detail": be.device_detail}
+                           "device_detail": be.device_detail, "loops": backend.loops()}
+
+
+def test_loops_are_serial_on_the_cpu_below_the_threshold(monkeypatch):
+    """The mode kernels compile in: serial below SERIAL_BELOW particles, parallel above, as
+    TAICHI_FPM_LOOPS says where it is set; a bad value names the variable."""
+    before = backend.loops()
+    try:
+        monkeypatch.delenv("TAICHI_FPM_LOOPS", raising=False)
+        threads = ti.lang.impl.current_cfg().cpu_max_num_threads
+        assert backend.choose_loops(backend.SERIAL_BELOW - 1) == "serial"
+        big = backend.choose_loops(backend.SERIAL_BELOW)
+        assert big == ("serial" if threads == 1 else "parallel") == backend.loops()
+        monkeypatch.setenv("TAICHI_FPM_LOOPS", "parallel")
+        assert backend.choose_loops(10) == "parallel"
+        monkeypatch.setenv("TAICHI_FPM_LOOPS", "fast")
+        with pytest.raises(ValueError, match="TAICHI_FPM_LOOPS='fast'"):
+            backend.choose_loops(10)
+    finally:
+        backend._loops = before
+
+
+def test_a_serial_kernel_runs_its_loop_serially():
+    """The hook puts ti.loop_config(serialize=True) before an outermost loop: a loop whose
+    iterations depend on each other gives the serial answer (a running sum)."""
+    before = backend.loops()
+    backend.choose_loops(10)
+    if backend.loops() != "serial":
+        pytest.skip("loops forced parallel here")
+    a = ti.field(ti.i32, shape=64)
+
+    @ti.kernel
+    def running():
+        for i in range(1, 64):
+            a[i] = a[i - 1] + 1
+
+    try:
+        running()
+        assert a.to_numpy().tolist() == list(range(64))
+    finally:
+        backend._loops = before
 
 
 def test_the_cpu_model_is_the_one_in_proc_cpuinfo():

@@ -42,10 +42,70 @@ class Backend:
         """The backend as summary.json's "arch" record."""
         return {"requested": self.requested, "arch": self.arch, "precision": self.precision,
                 "device": self.device, "device_kind": self.device_kind,
-                "device_detail": self.device_detail}
+                "device_detail": self.device_detail, "loops": _loops}
 
 
 _current: Backend | None = None
+
+# -- serial or parallel loops on the CPU ------------------------------------------------------
+# On the CPU backend every parallel loop is a round trip through Taichi's thread pool (a
+# condition variable to wake the workers and one to wait for them): about 80 us on this 2-core
+# VM whatever the loop does, against 2 us for the same loop compiled serial.  Most of the
+# step's loops at 10k particles do less work than that (an axpy: 15 us), and the heavy ones
+# gain little from a second core, so below SERIAL_BELOW particles the loops run serial: the
+# paper's 2D dam break steps 1.36x faster, the 3D barrier case (156k) 1.26x slower
+# (docs/benchmarks.md, "Serial loops").  Each mode is reproducible bit for bit (the kernels sum
+# in a fixed order); the two agree to rounding only, since LLVM (with Taichi's fast math)
+# compiles a loop body differently inside a serial loop: 5e-13 relative in p after a step.
+SERIAL_BELOW = 40_000
+LOOPS = ("serial", "parallel")
+_loops = "parallel"      # how kernels compiled from now on run their outermost loops
+
+
+def loops() -> str:
+    return _loops
+
+
+def choose_loops(particles: int) -> str:
+    """Set how the kernels compiled from now on run their outermost loops, for a simulation of
+    ``particles``: serial on the CPU below SERIAL_BELOW particles or with one kernel thread,
+    parallel otherwise and always on a GPU.  ``TAICHI_FPM_LOOPS=serial|parallel`` overrides
+    it on the CPU.  A kernel keeps the mode it was compiled in."""
+    global _loops
+    mode = "parallel"
+    if started() and not current().is_gpu:
+        forced = os.environ.get("TAICHI_FPM_LOOPS", "")
+        if forced and forced not in LOOPS:
+            raise ValueError(f"TAICHI_FPM_LOOPS={forced!r}: expected serial or parallel")
+        import taichi as ti
+        one_thread = int(ti.lang.impl.current_cfg().cpu_max_num_threads) == 1
+        mode = forced or ("serial" if one_thread or particles < SERIAL_BELOW else "parallel")
+    if mode == "serial":
+        _install_loop_hook()
+    _loops = mode
+    return mode
+
+
+def _install_loop_hook() -> None:
+    """Taichi has no switch for "every loop serial" (``ti.loop_config(serialize=True)`` is per
+    loop, and ``cpu_max_num_threads=1`` still goes through the pool), so the AST builder of
+    the pinned Taichi (1.7.4) is wrapped: while the mode is serial, it puts the directive in
+    front of each range loop that is not nested in another non-static loop."""
+    from taichi.lang import misc
+    from taichi.lang.ast.ast_transformer import ASTTransformer as T
+    if getattr(T, "_fpm_serial_hook", False):
+        return
+
+    def wrap(build):
+        def hooked(ctx, node):
+            if _loops == "serial" and all(s.is_static for s in ctx.loop_scopes[:-1]):
+                misc.loop_config(serialize=True)
+            return build(ctx, node)
+        return staticmethod(hooked)
+
+    T.build_range_for = wrap(T.build_range_for)
+    T.build_ndrange_for = wrap(T.build_ndrange_for)
+    T._fpm_serial_hook = True
 
 
 class BackendError(RuntimeError):

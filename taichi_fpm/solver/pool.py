@@ -14,6 +14,7 @@ import gc
 import weakref
 from dataclasses import dataclass, field
 
+from . import backend
 from .cloud import PointCloud
 from .fields import Fields
 from .neighbours import CellList
@@ -39,6 +40,7 @@ class KernelSet:
     multigrid: CellMultigrid
     projection: Projection
     owner: object = field(default=None, repr=False)   # weakref to the simulation using it
+    loops: str = "parallel"    # how its kernels run their loops on the CPU (backend.loops)
 
     @classmethod
     def create(cls, dim: int, capacity: int, max_neighbours: int, max_cells: int) -> "KernelSet":
@@ -46,10 +48,11 @@ class KernelSet:
         return cls(f=f, cells=CellList(f), stencils=Stencils(f), surface=SurfaceDetector(f),
                    walls=Walls(f), cloud=PointCloud(f), velocity=IntermediateVelocity(f),
                    rows=PressureRows(f), bicgstab=BiCGSTAB(f), multigrid=CellMultigrid(f),
-                   projection=Projection(f))
+                   projection=Projection(f), loops=backend.loops())
 
     def fits(self, dim: int, capacity: int, max_neighbours: int, max_cells: int) -> bool:
         return (self.f.dim == dim and self.f.max_neighbours == max_neighbours
+                and self.loops == backend.loops()
                 and self.f.capacity >= capacity and self.f.max_cells >= max_cells)
 
     @property

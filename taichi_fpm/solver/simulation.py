@@ -53,6 +53,7 @@ class Simulation:
         if self.bodies:       # and wherever the tank goes
             lo, hi = self.bodies.extent(lo, hi, 2.0 * s.time.end)
         cap = d.max_neighbours or default_capacity(self.dim, d.support_ratio)
+        backend.choose_loops(P.n)     # before the kernels compile: serial below 40k particles
         self.kernels = k = pool.acquire(self, self.dim, P.n, cap, cells_for_box(lo, hi, self.h0))
         self.f, self.cells = k.f, k.cells
         self.n0 = lattice_kernel_sum(self.dim, d.support_ratio, d.weight)
