@@ -636,17 +636,17 @@ def test_bytes_per_particle_matches_the_fields():
 def test_memory_estimate_of_the_base_scene():
     s = load_scene(BASE_FILE)
     n, k = estimate_particles(s), scene_mod.default_capacity(2, 3.0)
-    assert k == 54 and bytes_per_particle(2, k, "f64") == 2852
-    assert bytes_per_particle(3, 189, "f64") == 10048
+    assert k == 54 and bytes_per_particle(2, k, "f64") == 2860
+    assert bytes_per_particle(3, 189, "f64") == 10056
     # per cell: the cell list's 3 i32, the multigrid's levels (twice the grid at most) with a
     # 3^d stencil, right side, two unknowns and an inverse diagonal each
     assert bytes_per_cell(2, "f64") == 12 + 2 * 13 * 8
     assert bytes_per_cell(3, "f64") == 12 + 2 * 31 * 8
-    # the particles' fields are most of it: 9,531 x 2,852 bytes, and 22,192 cells (with the
+    # the particles' fields are most of it: 9,531 x 2,860 bytes, and 22,192 cells (with the
     # open top's headroom) x 220 bytes = 18 % more
-    assert n * 2852 < estimate_memory(s) < n * 2852 * 1.25
+    assert n * 2860 < estimate_memory(s) < n * 2860 * 1.25
     s.precision = "f32"
-    assert estimate_memory(s) < 0.65 * n * 2852
+    assert estimate_memory(s) < 0.65 * n * 2860
     s.discretisation.max_neighbours = 200  # an explicit capacity replaces the estimate
     assert estimate_memory(s) > n * bytes_per_particle(2, 200, "f32")
 
@@ -670,7 +670,7 @@ def test_scene_that_does_not_fit_is_refused_with_the_estimate(monkeypatch, tmp_p
     assert msg.startswith(f"{BASE_FILE}: discretisation.dx: asks for about {n:,} particles "
                           f"needing about {need / 2**20:,.1f} MiB"), msg
     assert f"this machine has {avail / 2**20:,.1f} MiB available" in msg, msg
-    assert "2,852 bytes each" in msg
+    assert "2,860 bytes each" in msg
 
 
 def test_large_3d_scene_refused_before_allocation(monkeypatch, tmp_path):

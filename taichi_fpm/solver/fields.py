@@ -89,7 +89,7 @@ class Fields:
         self.rhs = ti.field(float, shape=capacity)
         self.sol = ti.field(float, shape=capacity)
         self.kr = {name: ti.field(float, shape=capacity)
-                   for name in ("r", "r0", "p", "v", "s", "t", "ph", "sh", "w")}
+                   for name in ("r", "r0", "p", "v", "s", "t", "ph", "sh", "w", "g")}
         # Multigrid preconditioner (ppe/multigrid.py): level 1 the cells of the cell list, each
         # further level 2^d blocks of the cells of the last; each level's operator a 3^d-point
         # stencil on its grid, all levels in one array (level l from mg_offset[l]); the

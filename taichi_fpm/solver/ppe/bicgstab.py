@@ -7,8 +7,8 @@ With a preconditioner M (``multigrid.CellMultigrid``) the iteration solves A M^-
 x = M^-1 y: the residual it tests is still the true one of the scaled system.  Without one it
 is plain BiCGSTAB on the scaled system (Jacobi preconditioning).
 
-One iteration is five kernels (two operator applications, three vector updates, the dot
-products fused into them) and, preconditioned, two applications of M; the scalars (rho,
+One iteration is two launches (each an operator application and the vector updates that
+follow it, the dot products fused into them) and, preconditioned, two applications of M; the scalars (rho,
 alpha, omega, the dots) live in a field, and the host reads the residual only every
 ``check_every`` iterations.  Dot products are summed per block of rows and then in block
 order, so a solve gives the same bits on every run.  The sums and scalars are in the
@@ -118,8 +118,8 @@ class BiCGSTAB:
         self.total(0, RR)
         self.total(1, BB)
 
-    @ti.kernel
-    def _k1(self, ph: ti.template()):
+    @ti.func
+    def _matvec_dot(self, ph: ti.template()):
         """v = A ph (ph = M^-1 p), r0.v"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
@@ -131,8 +131,8 @@ class BiCGSTAB:
             self.f.partials[b, 0] = s
         self.total(0, R0V)
 
-    @ti.kernel
-    def _k2(self):
+    @ti.func
+    def _s_update(self):
         """alpha = rho / r0.v, s = r - alpha v"""
         alpha = 0.0
         if self.sc[R0V] != 0.0:
@@ -143,8 +143,8 @@ class BiCGSTAB:
         for i in range(self.f.n[None]):
             self.s[i] = self.r[i] - alpha * self.v[i]
 
-    @ti.kernel
-    def _k3(self, sh: ti.template()):
+    @ti.func
+    def _matvec_dots(self, sh: ti.template()):
         """t = A sh (sh = M^-1 s), t.s, t.t"""
         for b in range(self.blocks()):
             lo, hi = self.rows(b)
@@ -159,8 +159,8 @@ class BiCGSTAB:
         self.total(0, TS)
         self.total(1, TT)
 
-    @ti.kernel
-    def _k4(self, ph: ti.template(), sh: ti.template()):
+    @ti.func
+    def _x_r_update(self, ph: ti.template(), sh: ti.template()):
         """omega = t.s / t.t, x += alpha ph + omega sh, r = s - omega t, rho' = r0.r, r.r"""
         omega = 0.0
         if self.sc[TT] > 0.0:
@@ -183,8 +183,8 @@ class BiCGSTAB:
         self.total(0, RHO_NEW)
         self.total(1, RR)
 
-    @ti.kernel
-    def _k5(self):
+    @ti.func
+    def _p_update(self):
         """beta = (rho'/rho)(alpha/omega), p = r + beta (p - omega v)"""
         beta = 0.0
         if self.sc[RHO] != 0.0 and self.sc[OMEGA] != 0.0:
@@ -196,6 +196,18 @@ class BiCGSTAB:
         self.sc[RHO] = self.sc[RHO_NEW]
         for i in range(self.f.n[None]):
             self.p[i] = self.r[i] + beta * (self.p[i] - omega * self.v[i])
+
+    # An iteration's two halves, each one launch: the preconditioner runs between them.
+    @ti.kernel
+    def _half1(self, ph: ti.template()):
+        self._matvec_dot(ph)
+        self._s_update()
+
+    @ti.kernel
+    def _half2(self, ph: ti.template(), sh: ti.template()):
+        self._matvec_dots(sh)
+        self._x_r_update(ph, sh)
+        self._p_update()
 
     def solve(self, tol: float = 1e-6, max_iterations: int = 1000,
               check_every: int = 4, max_restarts: int = 5, precond=None) -> SolveResult:
@@ -213,13 +225,10 @@ class BiCGSTAB:
             for _ in range(min(check_every, max_iterations - it)):
                 if precond is not None:
                     precond.apply(self.p, ph)
-                self._k1(ph)
-                self._k2()
+                self._half1(ph)
                 if precond is not None:
                     precond.apply(self.s, sh)
-                self._k3(sh)
-                self._k4(ph, sh)
-                self._k5()
+                self._half2(ph, sh)
                 it += 1
             res = math.sqrt(self.sc[RR]) / bnorm
             if not math.isfinite(res):

@@ -378,34 +378,61 @@ class CellMultigrid:
                     self._sweep(level, c, self.f.mg_x, self.f.mg_y, False)
 
     # -- the cycle on the particles -------------------------------------------------------------
-    @ti.kernel
-    def _fine_pre(self, r: ti.template(), z: ti.template()):
-        """Two Jacobi sweeps from z = 0 on the live rows, in one pass: z = z1 + w (r - A z1)
-        with z1 = w r (w the row's Jacobi weight; the rows are scaled to a unit diagonal);
-        z = r elsewhere."""
+    # A sweep's neighbour sum reads the iterate at every neighbour; where that value is built
+    # from several fields (w r, or z plus the parent cell's correction) it is built once per
+    # row first, into ``g``, so the sweep itself is a plain gather (each row then reads its
+    # neighbours' row types, weights and cells once instead of ~30 times).
+    @ti.func
+    def _first_sweep(self, r: ti.template(), g: ti.template()):
+        """g = w r on the live rows (one Jacobi sweep from zero; the rows have a unit
+        diagonal), r elsewhere."""
+        for i in range(self.f.n[None]):
+            g[i] = r[i]
+            if self.live(i):
+                g[i] = self.f.mg_w[i] * r[i]
+
+    @ti.func
+    def _corrected(self, src: ti.template(), g: ti.template()):
+        """g = src plus the weighted level-1 correction of the row's cell on the live rows."""
+        off = self.f.mg_offset[1]
+        for i in range(self.f.n[None]):
+            zi = src[i]
+            if self.live(i):
+                zi += OVER * self.f.mg_y[off + self.f.mg_cell[i]]
+            g[i] = zi
+
+    @ti.func
+    def _jacobi(self, r: ti.template(), z: ti.template(), dst: ti.template()):
+        """One Jacobi sweep on the live rows, dst = z + w (r - A z); dst = r elsewhere."""
         for i in range(self.f.n[None]):
             if self.live(i):
                 s = 0.0
                 for k in range(self.f.nnbr[i]):
-                    j = self.f.nbr[i, k]
-                    zj = r[j]
-                    if self.live(j):
-                        zj = self.f.mg_w[j] * r[j]
-                    s += self.f.c_row[i, k] * zj
+                    s += self.f.c_row[i, k] * z[self.f.nbr[i, k]]
+                dst[i] = z[i] + self.f.mg_w[i] * (r[i] - s)
+            else:
+                dst[i] = r[i]
+
+    @ti.kernel
+    def _fine_down(self, r: ti.template(), z: ti.template(), g: ti.template()):
+        """Two Jacobi sweeps from z = 0 on the live rows (z = r elsewhere), then level 1's
+        right sides: the live rows' residuals r - A z summed per cell, and its first Jacobi
+        sweep from zero."""
+        self._first_sweep(r, g)
+        for i in range(self.f.n[None]):
+            if self.live(i):
+                s = 0.0
+                for k in range(self.f.nnbr[i]):
+                    s += self.f.c_row[i, k] * g[self.f.nbr[i, k]]
                 w = self.f.mg_w[i]
                 z[i] = w * r[i] + w * (r[i] - s)
             else:
                 z[i] = r[i]
-
-    @ti.kernel
-    def _fine_restrict(self, r: ti.template(), z: ti.template()):
-        """Level 1's right sides: the live rows' residuals r - A z summed per cell; its first
-        Jacobi sweep from zero."""
         off = self.f.mg_offset[1]
         for c in range(self._size(1)):
-            g = self.grid_index(self.coords(c, 1))
+            gc = self.grid_index(self.coords(c, 1))
             s = 0.0
-            for i in range(self.f.cell_start[g], self.f.cell_start[g + 1]):
+            for i in range(self.f.cell_start[gc], self.f.cell_start[gc + 1]):
                 if self.live(i):
                     ri = r[i]
                     for k in range(self.f.nnbr[i]):
@@ -415,33 +442,17 @@ class CellMultigrid:
             self.f.mg_x[off + c] = OMEGA * s * self.f.mg_inv[off + c]
 
     @ti.kernel
-    def _fine_post(self, r: ti.template(), src: ti.template(), dst: ti.template(),
-                   corr: ti.template()):
-        """One Jacobi sweep on the live rows: dst = z + w (r - A z), z = src (+ the weighted
-        level-1 correction of the row's cell, if corr); dst = r elsewhere."""
-        off = self.f.mg_offset[1]
-        for i in range(self.f.n[None]):
-            if self.live(i):
-                zi = src[i]
-                if ti.static(corr):
-                    zi += OVER * self.f.mg_y[off + self.f.mg_cell[i]]
-                s = 0.0
-                for k in range(self.f.nnbr[i]):
-                    j = self.f.nbr[i, k]
-                    zj = src[j]
-                    if ti.static(corr):
-                        if self.live(j):
-                            zj += OVER * self.f.mg_y[off + self.f.mg_cell[j]]
-                    s += self.f.c_row[i, k] * zj
-                dst[i] = zi + self.f.mg_w[i] * (r[i] - s)
-            else:
-                dst[i] = r[i]
+    def _fine_up(self, r: ti.template(), z: ti.template(), g: ti.template(), w: ti.template()):
+        """z plus the weighted level-1 correction, then two Jacobi sweeps (through w)."""
+        self._corrected(z, g)
+        self._jacobi(r, g, w)
+        self._jacobi(r, w, z)
 
     def apply(self, r, z) -> None:
         """z = M^-1 r by one V(2,2) cycle (``setup`` first, after the rows are assembled)."""
-        f, L, T, w = self.f, self.levels, self.tail, self.f.kr["w"]
-        self._fine_pre(r, z)
-        self._fine_restrict(r, z)
+        f, L, T = self.f, self.levels, self.tail
+        g, w = f.kr["g"], f.kr["w"]
+        self._fine_down(r, z, g)
         for level in range(1, T):
             self._smooth(level, f.mg_x, f.mg_y, False)       # pre-smoothing, second sweep
             self._restrict(level)
@@ -449,5 +460,4 @@ class CellMultigrid:
         for level in range(T - 1, 0, -1):
             self._smooth(level, f.mg_y, f.mg_x, True)        # correction + post-smoothing
             self._smooth(level, f.mg_x, f.mg_y, False)
-        self._fine_post(r, z, w, True)
-        self._fine_post(r, w, z, False)
+        self._fine_up(r, z, g, w)
