@@ -20,8 +20,9 @@ neighbour search (docs/method.md §1.7).
   the 3D kernels took minutes to compile.
 - Levels of more than MG_TAIL cells run in parallel kernels, one per sweep; the smaller ones
   below them (a few thousand unknowns in all) run their whole part of the cycle in one serial
-  kernel, since on a CPU a kernel launch (20-40 us) costs more than their arithmetic.  On a GPU,
-  where a serial kernel runs on one thread, only the coarsest grid's LU is serial.
+  kernel, since on a CPU a kernel launch (20-40 us) costs more than their arithmetic; with
+  serial loops (``backend.loops``) every level does.  On a GPU, where a serial kernel runs on
+  one thread, only the coarsest grid's LU is serial.
 Every kernel sums in a fixed order, so an application gives the same bits on every run.
 """
 import numpy as np
@@ -64,7 +65,10 @@ class CellMultigrid:
             raise RuntimeError(f"multigrid: {offsets[-1]} cells on all levels exceed the "
                                f"capacity {f.mg_b.shape[0]}")
         self.levels, self.sizes = len(dims), [int(np.prod(d)) for d in dims]
-        tail = MG_COARSEST if backend.current().is_gpu else MG_TAIL
+        if backend.current().is_gpu:
+            tail = MG_COARSEST
+        else:      # serial loops: a level's own kernels would only add launches
+            tail = MG_TAIL if backend.loops() == "parallel" else offsets[-1]
         self.tail = next(k for k in range(1, len(dims) + 1)
                          if self.sizes[k - 1] <= tail or k == len(dims))
         for level, (d, off) in enumerate(zip(dims, offsets), start=1):
