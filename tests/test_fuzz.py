@@ -640,13 +640,14 @@ def test_memory_estimate_of_the_base_scene():
     assert bytes_per_particle(3, 189, "f64") == 10056
     # per cell: the cell list's 3 i32, the multigrid's levels (twice the grid at most) with a
     # 3^d stencil, right side, two unknowns and an inverse diagonal each
-    assert bytes_per_cell(2, "f64") == 12 + 2 * 13 * 8
-    assert bytes_per_cell(3, "f64") == 12 + 2 * 31 * 8
+    assert bytes_per_cell(2, "f64") == 12 + 2 * (13 * 8 + 4)
+    assert bytes_per_cell(3, "f64") == 12 + 2 * (31 * 8 + 4)
     # the particles' fields are most of it: 9,531 x 2,860 bytes, and 22,192 cells (with the
-    # open top's headroom) x 220 bytes = 18 % more
-    assert n * 2860 < estimate_memory(s) < n * 2860 * 1.25
-    s.precision = "f32"
-    assert estimate_memory(s) < 0.65 * n * 2860
+    # open top's headroom) x 228 bytes = 19 % more
+    f64 = estimate_memory(s)
+    assert n * 2860 < f64 < n * 2860 * 1.25
+    s.precision = "f32"     # floats halve, the integer fields stay: 56 % of the f64 figure
+    assert estimate_memory(s) < 0.65 * f64
     s.discretisation.max_neighbours = 200  # an explicit capacity replaces the estimate
     assert estimate_memory(s) > n * bytes_per_particle(2, 200, "f32")
 

@@ -87,9 +87,9 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
 def bytes_per_cell(dim: int, precision: str = "f64") -> int:
     """Bytes per cell of the grid: the cell list's count, start and cursor (3 I), and the
     multigrid's levels (at most twice the cells of the grid: a 3^d stencil, right side, two
-    unknowns and an inverse diagonal per cell)."""
+    unknowns and an inverse diagonal per cell, and its place in the list of active cells)."""
     F = 8 if precision == "f64" else 4
-    return 3 * 4 + 2 * (3 ** dim + 4) * F
+    return 3 * 4 + 2 * ((3 ** dim + 4) * F + 4)
 
 
 def estimate_memory(s: Scene, particles: int | None = None) -> int:

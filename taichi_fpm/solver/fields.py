@@ -100,6 +100,8 @@ class Fields:
         self.mg_x = ti.field(float, shape=cap)         # the level's correction, and the
         self.mg_y = ti.field(float, shape=cap)         # second buffer of its Jacobi sweeps
         self.mg_inv = ti.field(float, shape=cap)       # 1 / the diagonal (0: no live row)
+        self.mg_active = ti.field(ti.i32, shape=cap)   # each level's cells with live rows
+        self.mg_nact = ti.field(ti.i32, shape=MG_LEVELS + 2)   # and how many
         self.mg_offset = ti.field(ti.i32, shape=MG_LEVELS + 2)
         self.mg_n = ti.Vector.field(dim, ti.i32, shape=MG_LEVELS + 2)
         self.mg_cell = ti.field(ti.i32, shape=capacity)   # level-1 cell of each particle

@@ -276,8 +276,10 @@ class CellMultigrid:
         self._plan()
         self._cells_of_rows()
         self._assemble_cells()
+        self._collect(1, self.levels == 1)
         for level in range(1, self.levels):
             self._assemble_coarse(level)
+            self._collect(level + 1, level + 1 == self.levels)
         self._factor_coarsest(self.levels)
 
     # -- the cycle on the cell levels -----------------------------------------------------------
@@ -316,12 +318,13 @@ class CellMultigrid:
                 vc[a] += (child >> a) & 1
             if self.inside(vc, level):
                 c = self.linear(vc, level)
-                res = self.f.mg_b[fo + c]
-                for o in range(3 ** self.dim):
-                    a = self.f.mg_A[fo + c, o]
-                    if a != 0.0:
-                        res -= a * self.f.mg_y[fo + self.linear(vc + self.offset(o), level)]
-                s += res
+                if self.f.mg_inv[fo + c] != 0.0:          # an active child
+                    res = self.f.mg_b[fo + c]
+                    for o in range(3 ** self.dim):
+                        a = self.f.mg_A[fo + c, o]
+                        if a != 0.0:
+                            res -= a * self.f.mg_y[fo + self.linear(vc + self.offset(o), level)]
+                    s += res
         self.f.mg_b[co + C] = s
         self.f.mg_x[co + C] = OMEGA * s * self.f.mg_inv[co + C]
 
@@ -351,15 +354,34 @@ class CellMultigrid:
     def _size(self, level):
         return self.f.mg_offset[level + 1] - self.f.mg_offset[level]
 
+    @ti.func
+    def _active(self, level, q):
+        """The q-th active cell of a level (q < mg_nact[level])."""
+        return self.f.mg_active[self.f.mg_offset[level] + q]
+
+    @ti.kernel
+    def _collect(self, level: ti.i32, every: ti.i32):
+        """List the level's active cells, those with live rows (a nonzero inverse diagonal), or
+        every cell (the coarsest level, solved whole).  Only active cells are swept and
+        restricted to: an inactive cell's unknown is never read (its coefficients in every
+        active row are zero) and it adds nothing to a restriction.  The list's order does not
+        matter, since each sweep and restriction writes its own cell only."""
+        off = self.f.mg_offset[level]
+        self.f.mg_nact[level] = 0
+        for c in range(self._size(level)):
+            if every or self.f.mg_inv[off + c] != 0.0:
+                q = ti.atomic_add(self.f.mg_nact[level], 1)
+                self.f.mg_active[off + q] = c
+
     @ti.kernel
     def _smooth(self, level: ti.i32, src: ti.template(), dst: ti.template(), corr: ti.template()):
-        for c in range(self._size(level)):
-            self._sweep(level, c, src, dst, corr)
+        for q in range(self.f.mg_nact[level]):
+            self._sweep(level, self._active(level, q), src, dst, corr)
 
     @ti.kernel
     def _restrict(self, level: ti.i32):
-        for C in range(self._size(level + 1)):
-            self._restrict_cell(level, C)
+        for q in range(self.f.mg_nact[level + 1]):
+            self._restrict_cell(level, self._active(level + 1, q))
 
     @ti.kernel
     def _tail(self, first: ti.i32, last: ti.i32):
@@ -369,17 +391,17 @@ class CellMultigrid:
         ti.loop_config(serialize=True)
         for _ in range(1):
             for level in range(first, last):
-                for c in range(self._size(level)):
-                    self._sweep(level, c, self.f.mg_x, self.f.mg_y, False)
-                for C in range(self._size(level + 1)):
-                    self._restrict_cell(level, C)
+                for q in range(self.f.mg_nact[level]):
+                    self._sweep(level, self._active(level, q), self.f.mg_x, self.f.mg_y, False)
+                for q in range(self.f.mg_nact[level + 1]):
+                    self._restrict_cell(level, self._active(level + 1, q))
             self._solve_coarsest(last)
             for k in range(last - first):
                 level = last - 1 - k
-                for c in range(self._size(level)):
-                    self._sweep(level, c, self.f.mg_y, self.f.mg_x, True)
-                for c in range(self._size(level)):
-                    self._sweep(level, c, self.f.mg_x, self.f.mg_y, False)
+                for q in range(self.f.mg_nact[level]):
+                    self._sweep(level, self._active(level, q), self.f.mg_y, self.f.mg_x, True)
+                for q in range(self.f.mg_nact[level]):
+                    self._sweep(level, self._active(level, q), self.f.mg_x, self.f.mg_y, False)
 
     # -- the cycle on the particles -------------------------------------------------------------
     # A sweep's neighbour sum reads the iterate at every neighbour; where that value is built
@@ -433,7 +455,8 @@ class CellMultigrid:
             else:
                 z[i] = r[i]
         off = self.f.mg_offset[1]
-        for c in range(self._size(1)):
+        for q in range(self.f.mg_nact[1]):
+            c = self._active(1, q)
             gc = self.grid_index(self.coords(c, 1))
             s = 0.0
             for i in range(self.f.cell_start[gc], self.f.cell_start[gc + 1]):
