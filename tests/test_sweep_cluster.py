@@ -142,15 +142,21 @@ def test_ctrl_c_on_the_client_then_resume_runs_only_what_is_missing(local_sweep,
     comes home), finishes run 1 from its checkpoint and runs run 2; run 0 is not touched."""
     out = tmp_path / "sw"
     env = dict(os.environ)
-    # Ctrl-C as from a terminal: the sweep starts with SIGINT's default action even if this
-    # process ignores it (an ignored SIGINT is inherited, and Python then never raises
-    # KeyboardInterrupt); what this process had is kept for the message below
-    inherited = signal.getsignal(signal.SIGINT)
+    # Ctrl-C as from a terminal: the sweep starts with SIGINT's default action and unblocked,
+    # whatever this process has (an ignored or blocked SIGINT is inherited across exec, and
+    # the sweep then never sees it); what this process had is kept for the message below
+    inherited = (signal.getsignal(signal.SIGINT),
+                 signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+
+    def terminal_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
     p = subprocess.Popen([sys.executable, "-m", "taichi_fpm.cli", "sweep", *CLI_ARGS,
                           "--jobs", "1", "--scheduler", "local", "--out", str(out)],
                          cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          text=True, start_new_session=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                         preexec_fn=terminal_sigint)
     try:
         wait_for("run 0 to finish and run 1's first checkpoint",
                  lambda: (out / "run_00" / "summary.json").exists()
@@ -161,7 +167,7 @@ def test_ctrl_c_on_the_client_then_resume_runs_only_what_is_missing(local_sweep,
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 130, f"(SIGINT here: {inherited})\n{text}"
+    assert p.returncode == 130, f"(SIGINT here: handler, blocked = {inherited})\n{text}"
     assert "continue with: taichi-fpm sweep --resume" in text
     status = [r.split(",")[3] for r in (out / "sweep.csv").read_text().splitlines()[1:]]
     assert status == ["finished", "interrupted", "not started"], text
