@@ -50,11 +50,11 @@ _current: Backend | None = None
 # -- serial or parallel loops on the CPU ------------------------------------------------------
 # On the CPU backend every parallel loop is a round trip through Taichi's thread pool (a
 # condition variable to wake the workers and one to wait for them): about 80 us on this 2-core
-# VM whatever the loop does, against 2 us for the same loop compiled serial.  Most of the
-# step's loops at 10k particles do less work than that (an axpy: 15 us), and the heavy ones
-# gain little from a second core, so below SERIAL_BELOW particles the loops run serial: the
-# paper's 2D dam break steps 1.36x faster, the 3D barrier case (156k) 1.26x slower
-# (docs/benchmarks.md, "Serial loops").  Each mode is reproducible bit for bit (the kernels sum
+# VM whatever the loop does, against 15-20 us for a whole kernel launch with a serial loop.
+# Most of the step's loops at 10k particles do less work than that, and the heavy ones gained
+# little from a second core, so below SERIAL_BELOW particles the loops run serial: the
+# paper's 2D dam break steps 1.24x faster, the 3D barrier case (156k) 1.26-1.9x slower
+# (docs/benchmarks.md, "Serial loops, fused passes, active cells").  Each mode is reproducible bit for bit (the kernels sum
 # in a fixed order); the two agree to rounding only, since LLVM (with Taichi's fast math)
 # compiles a loop body differently inside a serial loop: 5e-13 relative in p after a step.
 SERIAL_BELOW = 40_000
