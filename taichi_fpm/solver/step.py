@@ -133,7 +133,7 @@ class TimeStep:
             if m == 0:
                 break
             merged += m
-            self.k.cells.update(self.p.h0)
+            self.find_neighbours()
             self.detect_surface()
             self.build_stencils()
         return found, merged

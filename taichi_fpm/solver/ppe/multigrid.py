@@ -373,15 +373,25 @@ class CellMultigrid:
                 q = ti.atomic_add(self.f.mg_nact[level], 1)
                 self.f.mg_active[off + q] = c
 
-    @ti.kernel
-    def _smooth(self, level: ti.i32, src: ti.template(), dst: ti.template(), corr: ti.template()):
+    @ti.func
+    def _sweep_level(self, level, src: ti.template(), dst: ti.template(), corr: ti.template()):
+        """One Jacobi sweep over the level's active cells."""
         for q in range(self.f.mg_nact[level]):
             self._sweep(level, self._active(level, q), src, dst, corr)
 
-    @ti.kernel
-    def _restrict(self, level: ti.i32):
+    @ti.func
+    def _restrict_level(self, level):
+        """Level l + 1's right sides and first sweep, at its active cells."""
         for q in range(self.f.mg_nact[level + 1]):
             self._restrict_cell(level, self._active(level + 1, q))
+
+    @ti.kernel
+    def _smooth(self, level: ti.i32, src: ti.template(), dst: ti.template(), corr: ti.template()):
+        self._sweep_level(level, src, dst, corr)
+
+    @ti.kernel
+    def _restrict(self, level: ti.i32):
+        self._restrict_level(level)
 
     @ti.kernel
     def _tail(self, first: ti.i32, last: ti.i32):
@@ -391,17 +401,13 @@ class CellMultigrid:
         ti.loop_config(serialize=True)
         for _ in range(1):
             for level in range(first, last):
-                for q in range(self.f.mg_nact[level]):
-                    self._sweep(level, self._active(level, q), self.f.mg_x, self.f.mg_y, False)
-                for q in range(self.f.mg_nact[level + 1]):
-                    self._restrict_cell(level, self._active(level + 1, q))
+                self._sweep_level(level, self.f.mg_x, self.f.mg_y, False)
+                self._restrict_level(level)
             self._solve_coarsest(last)
             for k in range(last - first):
                 level = last - 1 - k
-                for q in range(self.f.mg_nact[level]):
-                    self._sweep(level, self._active(level, q), self.f.mg_y, self.f.mg_x, True)
-                for q in range(self.f.mg_nact[level]):
-                    self._sweep(level, self._active(level, q), self.f.mg_x, self.f.mg_y, False)
+                self._sweep_level(level, self.f.mg_y, self.f.mg_x, True)
+                self._sweep_level(level, self.f.mg_x, self.f.mg_y, False)
 
     # -- the cycle on the particles -------------------------------------------------------------
     # A sweep's neighbour sum reads the iterate at every neighbour; where that value is built
