@@ -340,13 +340,6 @@ def test_dt_min_not_below_dt_max(tmp_path):
     refuse(tmp_path, d, "time.dt_min", "smaller than time.dt_max")
 
 
-def test_fill_distance_must_exceed_the_merge_distance(tmp_path):
-    d = base(discretisation={"dx": 0.01, "merge": 0.5, "fill": 0.4})
-    refuse(tmp_path, d, "discretisation.fill", "must exceed discretisation.merge")
-    refuse(tmp_path, base(discretisation={"dx": 0.01, "fill": 1.0}), "discretisation.fill",
-           "0.99")
-
-
 def test_absurd_particle_count_refused_with_estimate(tmp_path):
     dx = 2e-5
     d = set_in(base(), "discretisation.dx", dx)

@@ -59,10 +59,9 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     ======================  ===========================  ================================
     state sorted backup     3 x ((3d + 1) F + 4 I)       3 x (56 + 16) = 216
       (Particle: x v normal p, kind id anchor body)
-    index_of nnbr active    13 I                         52
+    index_of nnbr active    11 I                         44
     stencil n_usable row
-    surface partner
-    fill_rank free_slot;
+    surface partner;
     cell_id perm
     (neighbours.py) mg_cell
     nbr                     K I                          216
@@ -71,20 +70,18 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     rhs sol, 10 Krylov      13 F                         104
       (4 for the multigrid),
       mg_w
-    u_tilde grad_n dr dv    (5 d + 2) F                  96
-      fill_at, nsum
-      fill_gap
+    u_tilde grad_n dr dv    (4 d + 1) F                  72
+      nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 2892 bytes; 3D f64 at ratio 3 (K = 189): 10096 bytes.  Plus, per
-    64 particles, 32 bytes of block partial sums and 8 of hole-filling block counts, added
-    by :func:`estimate_memory`.
+    2D f64 at ratio 3: 2860 bytes; 3D f64 at ratio 3 (K = 189): 10056 bytes.  Plus, per
+    particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`.
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
-    return (3 * struct + 13 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
-            + 13 * F + (5 * d + 2) * F)
+    return (3 * struct + 11 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
+            + 13 * F + (4 * d + 1) * F)
 
 
 def bytes_per_cell(dim: int, precision: str = "f64") -> int:
@@ -99,16 +96,14 @@ def estimate_memory(s: Scene, particles: int | None = None) -> int:
     """Bytes the fields of a run of ``s`` will take, from the particle estimate.
 
     Per-particle fields (:func:`bytes_per_particle`) times the particle estimate, plus the
-    block partial sums (4 f64 per 64 particles), the hole filling's block counts (2 i32 per
-    64) and the per-cell fields
+    block partial sums (4 f64 per 64 particles) and the per-cell fields
     (:func:`bytes_per_cell`) over the container, its dummy layers and, for an open top, three
     heights of headroom.
     """
     d = s.discretisation
     n = estimate_particles(s) if particles is None else particles
     k = d.max_neighbours or default_capacity(s.dimension, d.support_ratio)
-    total = (n * bytes_per_particle(s.dimension, k, s.precision) + (n // 64 + 1) * 4 * 8
-             + (n // 64 + 2) * 2 * 4)
+    total = n * bytes_per_particle(s.dimension, k, s.precision) + (n // 64 + 1) * 4 * 8
     h0 = d.support_ratio * d.dx * (1.0 + 1e-6)
     depth = ((d.dummy_layers or math.ceil(d.support_ratio)) + 2) * d.dx
     cells = 1

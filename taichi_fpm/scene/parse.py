@@ -245,10 +245,6 @@ def _check_consistency(s: Scene):
         raise SceneError(src, "discretisation.support_ratio",
                          f"{d.support_ratio} is too small to carry a quadratic fit in "
                          f"{s.dimension}D: need at least {rmin}")
-    if d.fill > 0 and d.fill <= d.merge:
-        raise SceneError(src, "discretisation.fill",
-                         f"{d.fill} must exceed discretisation.merge = {d.merge} (or be 0): a "
-                         f"new point that close would be merged again")
     size = [hi - lo for lo, hi in zip(s.container.lower, s.container.upper)]
     if d.dx > 0.25 * min(size):
         raise SceneError(src, "discretisation.dx",

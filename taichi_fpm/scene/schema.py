@@ -118,12 +118,6 @@ class Discretisation:
                            "are merged into one at their midpoint (mean velocity and "
                            "pressure): FPM's points carry no mass, and a pair this close "
                            "makes every fit around it ill-posed; 0 = never")
-    fill: float = key(0.9, kind="float", minimum=0.0, maximum=0.99,
-                      doc="a place one dx from an interior fluid point, inside the water, "
-                          "with no fluid or wall point nearer than this fraction of dx is a "
-                          "hole and gets a new point (velocity and pressure by MLS), in the "
-                          "slot of a merged one; below 1, the proposer's own distance; "
-                          "0 = never")
     pivot_tolerance: float = key(0.0, kind="float", minimum=0.0, maximum=0.5,
                                  doc="a Cholesky pivot below this fraction of its diagonal "
                                      "makes the fit fall back (0 = 1e-6 in f64, 1e-4 in f32)")

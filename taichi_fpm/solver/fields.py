@@ -22,8 +22,7 @@ def parameter_struct(dim: int):
         cone=float, cone_all=i32, cone_fluid=i32, cone_spray=float,
         guard=float, slip=i32, extrapolate=i32, clamp=i32,
         speed_limit=float, cfl_h0=float, cfl_ballistic=float, shifting=i32,
-        shift_coefficient=float, shift_limit=float, velocity_filter=float, merge=float,
-        fill=float)
+        shift_coefficient=float, shift_limit=float, velocity_filter=float, merge=float)
 
 
 @ti.data_oriented
@@ -130,13 +129,6 @@ class Fields:
         self.dr = ti.Vector.field(dim, float, shape=capacity)
         self.dv = ti.Vector.field(dim, float, shape=capacity)
         self.partner = ti.field(ti.i32, shape=capacity)  # nearest fluid point closer than merge
-        # hole filling (holes.py): each point's proposed new point and its emptiness (0:
-        # none), the proposal's rank (-1: none), the free slots in order, per-block counts
-        self.fill_at = ti.Vector.field(dim, float, shape=capacity)
-        self.fill_gap = ti.field(float, shape=capacity)
-        self.fill_rank = ti.field(ti.i32, shape=capacity)
-        self.free_slot = ti.field(ti.i32, shape=capacity)
-        self.fill_blocks = ti.field(ti.i32, shape=(capacity // self.block + 2, 2))
         self.count = ti.field(ti.i32, shape=())   # what a point-cloud kernel counts and returns
         self.diag = ti.field(float, shape=N_DIAG)                    # per-step diagnostics
 

@@ -51,7 +51,6 @@ class Parameters:
     shift_limit: float         # largest shift a step, m
     velocity_filter: float
     merge: float               # fluid points closer than this are merged, m (0 = never)
-    fill: float                # holes emptier than this get a new point, m (0 = never)
 
     @property
     def cones(self) -> bool:
@@ -83,8 +82,7 @@ class Parameters:
             cfl_ballistic=scene.time.cfl_ballistic,
             shifting=int(sh.enabled), shift_coefficient=sh.coefficient,
             shift_limit=sh.limit * d.dx,
-            velocity_filter=sh.velocity_filter, merge=d.merge * d.dx,
-            fill=d.fill * d.dx)
+            velocity_filter=sh.velocity_filter, merge=d.merge * d.dx)
 
     def kernel_values(self) -> dict:
         """The members of ``Fields.prm`` (every field but ``dim``)."""
