@@ -120,18 +120,36 @@ class Stencils:
 
     # -- the stencil kernel ------------------------------------------------------------------
     @ti.func
-    def fit(self, i, quadratic: ti.i32):
-        """Assemble and factor the moment matrix S (Eq. 19) with the chosen basis."""
-        m = self.mask(quadratic)
+    def moments(self, i):
+        """The moment matrix S (Eq. 19) of the full quadratic basis over i's usable
+        neighbours (its upper triangle summed, then mirrored: S is symmetric), and how many
+        usable points there are; one pass over the neighbours serves both fits."""
+        ones = self.mask(1)
         S = ti.Matrix.zero(float, self.nb, self.nb)
+        npts = 0
         for k in range(self.f.nnbr[i]):
             if self.usable(i, self.f.nbr[i, k]):
-                b, w, gw, lw = self.neighbour(i, k, m)
-                S += w * b.outer_product(b)
-        for a in ti.static(range(self.nb)):  # unused terms: identity rows
-            if m[a] == 0.0:
-                S[a, a] = 1.0
-        L, ok = self.cholesky(S)
+                npts += 1
+                b, w, gw, lw = self.neighbour(i, k, ones)
+                for a in ti.static(range(self.nb)):
+                    for c in ti.static(range(a, self.nb)):
+                        S[a, c] += w * (b[a] * b[c])
+        for a in ti.static(range(self.nb)):
+            for c in ti.static(range(a)):
+                S[a, c] = S[c, a]
+        return S, npts
+
+    @ti.func
+    def fit(self, S, quadratic: ti.i32):
+        """Factor S restricted to the chosen basis: the linear basis is S's leading
+        (dim + 1) block, the unused terms identity rows."""
+        m = self.mask(quadratic)
+        Sm = S
+        for a in ti.static(range(self.nb)):
+            for c in ti.static(range(self.nb)):
+                if m[a] == 0.0 or m[c] == 0.0:
+                    Sm[a, c] = 1.0 if a == c else 0.0
+        L, ok = self.cholesky(Sm)
         return L, ok, m
 
     @ti.kernel
@@ -143,9 +161,7 @@ class Stencils:
             status = STENCIL_NONE
             self.f.n_usable[i] = 0
             if self.f.active[i] and self.f.state[i].kind != DUMMY:
-                npts = 0
-                for k in range(self.f.nnbr[i]):
-                    npts += self.usable(i, self.f.nbr[i, k])
+                S, npts = self.moments(i)
                 self.f.n_usable[i] = npts
                 quadratic = ti.cast(npts >= self.f.prm[None].min_quadratic, ti.i32)
                 if self.f.state[i].kind == WALL and self.f.prm[None].wall_linear:
@@ -155,7 +171,7 @@ class Stencils:
                     tries = 1 + quadratic
                 for _ in range(tries):  # quadratic, then linear; a runtime loop keeps JIT short
                     if status == STENCIL_NONE:
-                        L, ok, m = self.fit(i, quadratic)
+                        L, ok, m = self.fit(S, quadratic)
                         if ok:
                             status = STENCIL_LINEAR - quadratic
                             self.first_solves(i, L, m)
