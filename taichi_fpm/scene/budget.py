@@ -70,18 +70,19 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     rhs sol, 10 Krylov      13 F                         104
       (4 for the multigrid),
       mg_w
-    u_tilde grad_n dr dv    (4 d + 1) F                  72
+    u_tilde grad_n dr dv    (6 d + 1) F                  104
+      moment moment_fluid
       nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 2860 bytes; 3D f64 at ratio 3 (K = 189): 10056 bytes.  Plus, per
+    2D f64 at ratio 3: 2892 bytes; 3D f64 at ratio 3 (K = 189): 10104 bytes.  Plus, per
     particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`.
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
     return (3 * struct + 11 * I + K * I + (d + 2) * K * F + (nb * nb + 2 * nb + d * nb) * F
-            + 13 * F + (4 * d + 1) * F)
+            + 13 * F + (6 * d + 1) * F)
 
 
 def bytes_per_cell(dim: int, precision: str = "f64") -> int:

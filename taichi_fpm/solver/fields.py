@@ -123,6 +123,10 @@ class Fields:
         self.u_tilde = ti.Vector.field(dim, float, shape=capacity)  # intermediate velocity
         self.nsum = ti.field(float, shape=capacity)                  # kernel sum, Eq. 28
         self.grad_n = ti.Vector.field(dim, float, shape=capacity)    # its gradient (shifting)
+        # its first moments sum_j w_ij (r_j - r_i), over every counted neighbour and over the
+        # fluid alone: the cone tests' directions (surface.py)
+        self.moment = ti.Vector.field(dim, float, shape=capacity)
+        self.moment_fluid = ti.Vector.field(dim, float, shape=capacity)
         self.surface = ti.field(ti.i32, shape=capacity)              # free surface / dry wall
         # what a correction of the point cloud (shift, filter) moves each fluid
         # particle by and changes its velocity by, before it is applied

@@ -157,21 +157,27 @@ class SurfaceDetector:
                 self.f.active[i] = 1
                 self.f.nsum[i] = s
                 self.f.grad_n[i] = g
+                self.f.moment[i] = m
+                self.f.moment_fluid[i] = mf
 
     @ti.kernel
     def _fluid_cones(self):
         """The empty-cone tests of the fluid that passed Eq. 29's (after every n_j is known,
-        so that a droplet can be told from the water)."""
+        so that a droplet can be told from the water), about the moments ``_fluid`` kept."""
+        h0 = self.f.prm[None].h0
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID and self.f.surface[i] == 0:
-                s, g, surf, nfluid, m, mf, a = self.sums(i, True)
+                m, mf = self.f.moment[i], self.f.moment_fluid[i]
+                a = m.norm() / (h0 * ti.max(self.f.nsum[i], 1e-30))
+                surf = 0
                 if a > 1e-3:
                     surf = self.empty_cone(i, -m / m.norm())
                 if surf == 0 and self.f.prm[None].cone_all:
                     surf = self.empty_lattice_cone(i)
                 # a particle on top of fluid between walls (the front at a barrier, in a
                 # corner): the walls tilt -m sideways, the fluid alone points to the gap
-                if surf == 0 and self.f.prm[None].cone_fluid and mf.norm() > 1e-3 * self.f.prm[None].h0 * s:
+                if surf == 0 and self.f.prm[None].cone_fluid and \
+                        mf.norm() > 1e-3 * h0 * self.f.nsum[i]:
                     surf = self.empty_cone(i, -mf / mf.norm())
                 self.f.surface[i] = surf
 
