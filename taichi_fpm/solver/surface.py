@@ -43,6 +43,11 @@ class SurfaceDetector:
         return ok
 
     @ti.func
+    def asymmetry(self, m, s):
+        """|m| / (h0 n_i): how one-sided the neighbourhood is (Eq. 29's second test)."""
+        return m.norm() / (self.f.prm[None].h0 * ti.max(s, 1e-30))
+
+    @ti.func
     def sums(self, i, use_state: ti.template()):
         """Kernel sum n_i (Eq. 28), its gradient, the first moments m (all counted
         neighbours) and mf (fluid only), the fluid-neighbour count, and the kernel-sum and
@@ -65,7 +70,7 @@ class SurfaceDetector:
                 if self.f.state[j].kind == FLUID and j != i:
                     nfluid += 1
                     mf += w * r
-        a = m.norm() / (h0 * ti.max(s, 1e-30))
+        a = self.asymmetry(m, s)
         n0 = self.f.prm[None].n0
         surf = 0
         if s < self.f.prm[None].sparse * n0 or \
@@ -168,7 +173,7 @@ class SurfaceDetector:
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID and self.f.surface[i] == 0:
                 m, mf = self.f.moment[i], self.f.moment_fluid[i]
-                a = m.norm() / (h0 * ti.max(self.f.nsum[i], 1e-30))
+                a = self.asymmetry(m, self.f.nsum[i])
                 surf = 0
                 if a > 1e-3:
                     surf = self.empty_cone(i, -m / m.norm())
