@@ -1,6 +1,8 @@
-"""Which single-sample spikes of a scene's pressure points coincide with a free-surface flag
-turning over next to the point: a fluid point within h0 of it that was a free-surface point
-(a p = 0 row) in the step before and is interior now, or the other way round.
+"""Which single-sample spikes of a scene's pressure points coincide with a switch of the
+discretisation next to the point, in the spike's step or the step before: a fluid point within
+R h0 of it turning from a free-surface point (a p = 0 row) to an interior row or back, a wall
+point there turning wet or dry (a dry wall and its dummies leave every kernel sum and stencil),
+or a fluid point there merged away.
 
     python benchmarks/spike_causes.py [SCENE] [--radius R] [--end-time T] [--set k=v ...]
 
@@ -9,9 +11,9 @@ outputs (the same steps as ``taichi-fpm run``, which never cuts dt for a frame),
 pressure point is read after every step with the probes' own MLS fit.  Spikes are
 ``metrics.single_sample_spikes`` of these per-step series (a sample above both neighbours and
 3x their mean, or below both and below minus it), not of ``probes.csv``'s samples, which
-``taichi-fpm validate`` counts.  A spike is put down to a flag when a
-point within h0 of the pressure point changed flag in the spike's step or the step before;
-the rest stay unexplained (impacts, merges, or rows that went bad without a flag change).
+``taichi-fpm validate`` counts.  Each switch's column gives the spikes it comes with, and in
+brackets the share of all steps that have one (what chance alone would give); the rest stay
+unexplained (impacts, or rows that went bad without a switch).
 """
 import argparse
 import os
@@ -31,7 +33,7 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[])
     a = ap.parse_args()
     from taichi_fpm.cases.metrics import single_sample_spikes
-    from taichi_fpm.constants import FLUID, WALL
+    from taichi_fpm.constants import FLUID, MERGED, WALL
     from taichi_fpm.runs.probes import pressure_at
     from taichi_fpm.scene import load_scene
     from taichi_fpm.solver import Simulation, backend
@@ -48,52 +50,59 @@ def main() -> int:
     rho, g, H = sc.material.density, float(np.linalg.norm(sc.gravity)), \
         max(b.upper[-1] - b.lower[-1] for b in sc.fluid_blocks)
     last = np.full(sim.particles.n, -1, np.int32)     # by id: the flag in the step before
-    t, p, ups, downs = [], [], [], []
+    near_before = [np.zeros(0, np.int64) for _ in points]   # fluid ids near each point
+    t, p, switches = [], [], []     # switches[step][point] = (to interior, to surface, wall, merged)
     start = time.perf_counter()
     while sim.t < end - 1e-12:
         sim.step()
         s = sim.state()
-        fluid = s.kind == FLUID
-        wet = fluid | ((s.kind == WALL) & (s.surface == 0))
-        ids, flags = s.id[fluid], s.surface[fluid]
+        fluid, walls = s.kind == FLUID, s.kind == WALL
+        kind_of = np.full(last.size, -1, np.int64)
+        kind_of[s.id] = s.kind
+        wet = fluid | (walls & (s.surface == 0))
+        counted = fluid | walls
+        ids, flags = s.id[counted], s.surface[counted]
         before = np.where(last[ids] >= 0, last[ids], flags)    # no flag yet: no flip
         last[ids] = flags
-        xf = s.x[fluid]
-        row_p, row_up, row_down = [], [], []
-        for pt in points:
-            near = ((xf - pt) ** 2).sum(1) < (a.radius * h0) ** 2
+        xc, fc = s.x[counted], fluid[counted]
+        row_p, row_sw = [], []
+        for k, pt in enumerate(points):
+            near = ((xc - pt) ** 2).sum(1) < (a.radius * h0) ** 2
             row_p.append(pressure_at(s.x, s.p, wet, pt, h0, kernel=sc.discretisation.weight))
-            row_up.append(int((near & (before == 1) & (flags == 0)).sum()))     # to interior
-            row_down.append(int((near & (before == 0) & (flags == 1)).sum()))   # to surface
-        t.append(sim.t), p.append(row_p), ups.append(row_up), downs.append(row_down)
+            nf, nw = near & fc, near & ~fc
+            merged = int((kind_of[near_before[k]] == MERGED).sum())
+            near_before[k] = ids[nf]
+            row_sw.append((int((nf & (before == 1) & (flags == 0)).sum()),
+                           int((nf & (before == 0) & (flags == 1)).sum()),
+                           int((nw & (before != flags)).sum()), merged))
+        t.append(sim.t), p.append(row_p), switches.append(row_sw)
     wall = time.perf_counter() - start
     t, p = np.array(t), np.array(p) / (rho * g * H)
-    ups, downs = np.array(ups), np.array(downs)
+    sw = np.array(switches) > 0                 # (steps, points, 4)
     def or_before(m):                           # the step or the one before
         out = m.copy()
         out[1:] |= m[:-1]
         return out
-    flip_near, up_near = or_before((ups + downs) > 0), or_before(ups > 0)
+    kinds = {"to interior": or_before(sw[..., 0]), "either way": or_before(sw[..., 0] | sw[..., 1]),
+             "wall wet/dry": or_before(sw[..., 2]), "merge": or_before(sw[..., 3])}
+    kinds["any of these"] = kinds["either way"] | kinds["wall wet/dry"] | kinds["merge"]
     print(f"{sc.name}: {len(t)} steps to t = {t[-1]:.4f} s in {wall:.0f} s; p* = p/(rho g H), "
-          f"H = {H:g} m; spikes of the per-step series, and those with a flag turning over "
-          f"within {a.radius:g} h0 = {a.radius * h0:g} m of the point in their step or the one "
-          f"before")
-    print(f"{'point':>24s} {'steps with a flip,':>18s} {'spikes up/down':>15s} "
-          f"{'with a flip':>12s} {'to interior':>12s} {'largest spike, p* (t s, flip?)':>32s}")
-    print(f"{'':>24s} {'one to interior':>18s}")
+          f"H = {H:g} m; spikes of the per-step series, and those with a switch within "
+          f"{a.radius:g} h0 = {a.radius * h0:g} m of the point in their step or the one before "
+          f"(in brackets: the share of all steps with one)")
+    print(f"{'point':>18s} {'spikes up/down':>15s} " + " ".join(f"{n:>17s}" for n in kinds)
+          + f"  {'largest spike, p* (t s, switch?)':>34s}")
     for k, pt in enumerate(points):
         spk = single_sample_spikes(p[:, k])
         n_up = int((spk & (p[:, k] > 0)).sum())
-        with_flip = spk & flip_near[:, k]
-        to_interior = spk & up_near[:, k]
+        cols = [f"{int((spk & m[:, k]).sum()):>5d} ({100 * m[:, k].mean():4.1f} %)"
+                for m in kinds.values()]
         big = "-"
         if spk.any():
             j = int(np.flatnonzero(spk)[np.argmax(np.abs(p[spk, k]))])
-            big = f"{p[j, k]:.3f} ({t[j]:.4f}, {'yes' if flip_near[j, k] else 'no'})"
-        share = f"{100 * flip_near[:, k].mean():.0f} %, {100 * up_near[:, k].mean():.0f} %"
-        print(f"{str(np.round(pt, 4).tolist()):>24s} {share:>18s} "
-              f"{n_up:>7d}/{int(spk.sum()) - n_up:<7d} {int(with_flip.sum()):>12d} "
-              f"{int(to_interior.sum()):>12d} {big:>32s}")
+            big = f"{p[j, k]:.3f} ({t[j]:.4f}, {'yes' if kinds['any of these'][j, k] else 'no'})"
+        print(f"{str(np.round(pt, 4).tolist()):>18s} {n_up:>7d}/{int(spk.sum()) - n_up:<7d} "
+              + " ".join(f"{c:>17s}" for c in cols) + f"  {big:>34s}")
     return 0
 
 
