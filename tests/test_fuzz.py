@@ -245,7 +245,7 @@ def test_fuzz_every_leaf_with_every_hostile_value():
                          ids=["1e400", "-1e400", "1e5000", "2^31", "2^63", "-2^31-1"])
 @pytest.mark.parametrize("dotted_key", ["discretisation.dx", "solver.max_iterations",
                                         "discretisation.max_neighbours", "output.resolution.0",
-                                        "gravity.1", "dimension", "free_surface.min_wet"])
+                                        "gravity.1", "dimension"])
 def test_huge_integers_refused_with_a_short_message(value, dotted_key):
     d = copy.deepcopy(BASE)
     d["gravity"] = [0.0, -9.81]

@@ -20,6 +20,9 @@ REMOVED_KEYS = {
                                      "round)",
     "free_surface.min_support": "removed: no scene used it; a fluid point without a fit flies "
                                 "ballistically (docs/solver-notes.md, tenth round)",
+    "free_surface.min_wet": "removed: a wall is wet while the fluid fills half its side of the "
+                            "support (a count of neighbours kept corners dry under water; "
+                            "docs/solver-notes.md)",
     "shifting.sparse": "removed: points without a quadratic fit are never shifted (the old "
                        "default, skip; docs/solver-notes.md, tenth round)",
     "solver.volume_correction": "removed: it held n/n0 but drove flow at rest and failed "
@@ -152,8 +155,6 @@ class FreeSurface:
                             doc="a fluid neighbour whose own kernel sum is below this times n0 "
                                 "(a droplet) does not close the empty cone (a jet with spray "
                                 "above it); 0 = every neighbour closes it")
-    min_wet: int = key(6, kind="int", nonneg=True,
-                       doc="a wall particle with fewer fluid neighbours is dry")
 
 
 @dataclass

@@ -20,7 +20,7 @@ def parameter_struct(dim: int):
     return ti.types.struct(
         dx=float, h0=float, rho=float, nu=float, g=vec,
         weight=i32, mode=i32, pivot=float, min_quadratic=i32, wall_linear=i32,
-        n0=float, beta=float, sparse=float, asymmetry=float, min_wet=i32,
+        n0=float, beta=float, sparse=float, asymmetry=float,
         cone=float, cone_all=i32, cone_fluid=i32, cone_spray=float,
         guard=float, slip=i32, extrapolate=i32, clamp=i32,
         speed_limit=float, cfl_h0=float, cfl_ballistic=float, shifting=i32,

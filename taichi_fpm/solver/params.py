@@ -32,7 +32,6 @@ class Parameters:
     beta: float
     sparse: float
     asymmetry: float
-    min_wet: int
     cone: float                # cos of the empty cone's half-angle; -2 = no cone test
     cone_all: int
     cone_fluid: int
@@ -71,7 +70,6 @@ class Parameters:
             min_quadratic=int(math.ceil(d.quadratic_margin * nb)),
             wall_linear=int(d.wall_basis == "linear"),
             n0=n0, beta=fs.beta, sparse=fs.sparse, asymmetry=fs.asymmetry,
-            min_wet=fs.min_wet,
             cone=math.cos(math.radians(fs.cone_angle)) if fs.cone_angle > 0 else -2.0,
             cone_all=int(fs.cone_directions == "all"),
             cone_fluid=int(fs.cone_directions == "fluid"), cone_spray=fs.cone_spray,

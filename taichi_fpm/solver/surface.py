@@ -11,8 +11,9 @@ cloud is disordered (docs/method.md §4), so a particle is free surface when
     Options test the cone away from the fluid neighbours alone too (``cone_directions``), and
     let droplets (fluid with n_j < cone_spray n0) leave it open (``cone_spray``).
 
-A wall particle that fails the same test, or that has fewer than ``min_wet`` fluid
-neighbours, is dry: it drops out of the PPE and of every stencil (docs/method.md §3).
+A wall particle that fails the same test, or whose fluid neighbours fill less than half of
+the fluid's side of its support, is dry: it drops out of the PPE and of every stencil
+(docs/method.md §3.3).
 """
 import taichi as ti
 
@@ -20,6 +21,11 @@ from ..constants import DUMMY, FLUID, WALL
 from .fields import Fields
 from .rigid import to_box_frame
 from .weights import weight_slopes
+
+
+#: a wall is wet while its fluid neighbours' kernel sum is at least this share of what the
+#: solid leaves of n0 (n0 less the walls', dummies' and its own weights): a half-filled side
+WET_SHARE = 0.5
 
 
 @ti.data_oriented
@@ -50,14 +56,14 @@ class SurfaceDetector:
     @ti.func
     def sums(self, i, use_state: ti.template()):
         """Kernel sum n_i (Eq. 28), its gradient, the first moments m (all counted
-        neighbours) and mf (fluid only), the fluid-neighbour count, and the kernel-sum and
+        neighbours) and mf (fluid only), the fluid's part of n_i, and the kernel-sum and
         asymmetry tests of Eq. 29 (the cone tests come after, in ``_fluid_cones``)."""
         h0 = self.f.prm[None].h0
         s = 0.0
         m = ti.Vector.zero(float, self.dim)
         mf = ti.Vector.zero(float, self.dim)    # m over the fluid neighbours only
         g = ti.Vector.zero(float, self.dim)
-        nfluid = 0
+        sf = 0.0
         xi = self.f.state[i].x
         for k in range(self.f.nnbr[i]):
             j = self.f.nbr[i, k]
@@ -69,7 +75,7 @@ class SurfaceDetector:
                 m += w * r
                 g += -wq * r / (h0 * h0)
                 if self.f.state[j].kind == FLUID and j != i:
-                    nfluid += 1
+                    sf += w
                     mf += w * r
         a = self.asymmetry(m, s)
         n0 = self.f.prm[None].n0
@@ -77,7 +83,7 @@ class SurfaceDetector:
         if s < self.f.prm[None].sparse * n0 or \
                 (s < self.f.prm[None].beta * n0 and a > self.f.prm[None].asymmetry):
             surf = 1
-        return s, g, surf, nfluid, m, mf, a
+        return s, g, surf, sf, m, mf, a
 
     @ti.func
     def buried(self, i) -> ti.i32:
@@ -138,12 +144,15 @@ class SurfaceDetector:
 
     @ti.kernel
     def _walls(self):
-        """Wet/dry walls: the surface test over all neighbours, and enough fluid nearby."""
+        """Wet/dry walls: the surface test over all neighbours, and a half-filled fluid side."""
         for i in range(self.f.n[None]):
             kind = self.f.state[i].kind
             if kind == WALL:
-                s, g, surf, nfluid, m, mf, a = self.sums(i, False)
-                if nfluid < self.f.prm[None].min_wet or self.buried(i):
+                s, g, surf, sf, m, mf, a = self.sums(i, False)
+                # the solid fills s - sf of the support, the fluid's side holds the rest of
+                # n0: so a corner, with a quarter of its support on the fluid's side, is
+                # judged like a face (a count of fluid neighbours kept it dry under water)
+                if sf < WET_SHARE * (self.f.prm[None].n0 - (s - sf)) or self.buried(i):
                     surf = 1
                 self.f.surface[i] = surf
                 self.f.active[i] = 1 - surf
@@ -158,7 +167,7 @@ class SurfaceDetector:
         """Fluid: kernel sum over fluid, wet walls and the dummies behind wet walls."""
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
-                s, g, surf, nfluid, m, mf, a = self.sums(i, True)
+                s, g, surf, sf, m, mf, a = self.sums(i, True)
                 self.f.surface[i] = surf
                 self.f.active[i] = 1
                 self.f.nsum[i] = s
