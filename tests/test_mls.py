@@ -200,6 +200,30 @@ def test_inactive_neighbours_do_not_count():
     assert counts == {"quadratic": 0, "linear": 0, "none": 1}
 
 
+def test_a_thin_triangle_is_no_fit():
+    """Three points, a fluid point and two neighbours nearly in line with it (the droplet of
+    the dam break's 12.6 m/s kick, its positions to 0.01 dx, h0 = 3 dx): the linear fit exists
+    but its gradient amplifies the data 49 times (h0 sum |c_grad|, MAX_AMPLIFICATION 26), so it
+    is no fit (STENCIL_NONE, ballistic).  A right triangle with 1 dx legs (10) keeps its linear
+    fit and exact gradients."""
+    c = core(2)
+    dx, h0 = 0.01, 0.03
+    thin = np.array([[0.0, 0.0], [2.22, -0.29], [2.94, -0.22]]) * dx
+    right = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]) * dx + [1.0, 0.0]
+    x = np.concatenate([thin, right])
+    s = load(c, x, np.full(len(x), FLUID), radius=h0)
+    configure(c.f, h0, "gaussian", "diffuse")
+    build(c)
+    status = c.f.stencil.to_numpy()[:len(x)]
+    first = np.flatnonzero(np.all(np.abs(s["x"]) < 1e-12, axis=1))[0]
+    corner = np.flatnonzero(np.all(np.abs(s["x"] - [1.0, 0.0]) < 1e-12, axis=1))[0]
+    assert status[first] == STENCIL_NONE
+    assert status[corner] == STENCIL_LINEAR
+    g, lap, nd = apply_all(c, 0.3 + 1.5 * s["x"][:, 0] - 0.7 * s["x"][:, 1])
+    assert np.abs(g[corner] - [1.5, -0.7]).max() < 1e-10
+    assert np.all(g[first] == 0.0)
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_collinear_neighbourhoods(mode):
     """Wall particles along a line only.

@@ -18,12 +18,21 @@ Two derivative modes:
 Both reproduce every quadratic exactly.  Fallbacks (docs/method.md §2.5): a neighbourhood whose
 moment matrix has a tiny Cholesky pivot (relative to its diagonal), or fewer usable points than
 ``discretisation.quadratic_margin`` times the basis terms, is fitted with the linear basis (first
-derivatives only, no Laplacian: STENCIL_LINEAR); fewer than dim + 1 usable points, or a failed
-linear fit, gives STENCIL_NONE (no derivatives at all).
+derivatives only, no Laplacian: STENCIL_LINEAR); fewer than dim + 1 usable points, a failed
+linear fit, or a linear fit that amplifies the data more than MAX_AMPLIFICATION gives
+STENCIL_NONE (no derivatives at all).
 """
 import taichi as ti
 
 from ..constants import DUMMY, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, WALL
+
+#: a linear fit whose gradient amplifies the data by more than this (h0 sum_k |c_grad_k|) is no
+#: fit: the point flies ballistically.  Twice what the quadratic fit of a flat free surface of
+#: the lattice has (13; 4.3 inside the water, 5-10 for a right triangle of three points 1-2 dx
+#: apart).  Three points in a thin triangle (a droplet touching the water with two neighbours
+#: nearly in line) had 111 and kicked the droplet from 3.8 to 12.6 m/s in one step
+#: (docs/solver-notes.md, "A droplet's thin triangle")
+MAX_AMPLIFICATION = 26.0
 from .fields import Fields
 from .weights import n_basis, weight_slopes
 
@@ -177,8 +186,23 @@ class Stencils:
                             status = STENCIL_LINEAR - quadratic
                             self.first_solves(i, L, m)
                         quadratic = 0
+                if status == STENCIL_LINEAR and self.amplification(i) > MAX_AMPLIFICATION:
+                    status = STENCIL_NONE
                 ti.atomic_add(self.counts[status], 1)
             self.f.stencil[i] = status
+
+    @ti.func
+    def amplification(self, i):
+        """h0 sum_k |c_grad_ik| of a linear fit (its diffuse gradient, Eq. 26): how much the
+        gradient can amplify the data's differences over the support."""
+        m = self.mask(0)
+        H = self.f.mls_H[i]
+        a = 0.0
+        for k in range(self.f.nnbr[i]):
+            if self.usable(i, self.f.nbr[i, k]):
+                b, w, gw, lw = self.neighbour(i, k, m)
+                a += (w * (H @ b)).norm()
+        return self.f.prm[None].h0 * a
 
     @ti.func
     def first_solves(self, i, L, m):
@@ -304,7 +328,7 @@ class Stencils:
 
 @ti.func
 def ballistic(f: ti.template(), i) -> ti.i32:
-    """Too thinly supported for a pressure gradient (no fit, or fewer usable points than
-    ``free_surface.min_support``: a splash or a detached tip): it flies under gravity alone
-    with p = 0."""
+    """Too thinly supported for a pressure gradient (no fit: fewer than dim + 1 usable points,
+    a failed linear fit, or one that amplifies too much; a splash or a detached tip): it flies
+    under gravity alone with p = 0."""
     return f.stencil[i] == STENCIL_NONE
