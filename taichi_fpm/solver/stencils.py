@@ -30,9 +30,10 @@ from .weights import n_basis, weight_slopes
 
 #: a linear fit whose gradient amplifies the data by more than this (h0 sum_k |c_grad_k|) is no
 #: fit: the point flies ballistically.  Twice what the quadratic fit of a flat free surface of
-#: the 2D lattice has (13; 4.3 inside the water, 5-10 for a right triangle of three points 1-2 dx
-#: apart; the 3D lattice at support ratio 2.5: 12.8 at the surface, 7.9-10.7 inside).  Three points in a thin triangle (a droplet touching the water with two neighbours
-#: nearly in line) had 111 and kicked the droplet from 3.8 to 12.6 m/s in one step
+#: the 2D lattice has (13; 4.3 inside the water, 5-10 for a right triangle of three points
+#: 1-2 dx apart; the 3D lattice at support ratio 2.5: 12.8 at the surface, 7.9-10.7 inside).
+#: Three points in a thin triangle (a droplet touching the water with two neighbours nearly in
+#: line) had 111 and kicked the droplet from 3.8 to 12.6 m/s in one step
 #: (docs/solver-notes.md, "A droplet's thin triangle")
 MAX_AMPLIFICATION = 26.0
 
