@@ -50,30 +50,30 @@ def test_a_droplet_above_closes_the_cone_unless_spray_is_ignored(detector):
     assert all(ignored[k] == 0 for k in inner)
 
 
-def _wall_flags(x, kind, normal):
+def _wall_flags(detector, x, kind, normal):
     """Wet (0) / dry (1) flags of the wall particles of a box cloud, and their positions."""
     c = core(2)
     s = load(c, x, kind, normal=normal, radius=RATIO * DX)
     configure(c.f, RATIO * DX, "gaussian", "diffuse", n0=lattice_kernel_sum(2, RATIO, "gaussian"),
               beta=0.97, sparse=0.8, asymmetry=0.07, cone=math.cos(math.radians(45.0)),
               cone_all=0, cone_fluid=0, cone_spray=0.0)
-    SurfaceDetector(c.f).detect(cones=True)
+    detector.detect(cones=True)
     wall = s["kind"] == WALL
     return s["x"][wall], c.f.surface.to_numpy()[:len(s["x"])][wall]
 
 
-def test_walls_under_water_are_wet_corners_included():
+def test_walls_under_water_are_wet_corners_included(detector):
     """A closed 0.2 m box, full, the fluid jittered by +-30 % dx: every wall point is under
     water, the four corners too."""
     sc, x, kind, normal = box_cloud(2, DX, RATIO, jitter=0.3, seed=0, upper=[0.2, 0.2])
-    xw, dry = _wall_flags(x, kind, normal)
+    xw, dry = _wall_flags(detector, x, kind, normal)
     corner = np.all((xw < 0.5 * DX) | (xw > 0.2 - 0.5 * DX), axis=1)
     assert corner.sum() == 4
     assert not dry.any(), xw[dry == 1]
 
 
 @pytest.mark.parametrize("gap", [0.5, 0.7, 0.9, 1.1, 1.5, 2.0])
-def test_a_corner_is_judged_like_a_face(gap):
+def test_a_corner_is_judged_like_a_face(detector, gap):
     """The full box's fluid lattice held ``gap`` dx off the floor and the left wall (0.5: the
     lattice as built; more: water pulled back from the walls).  The floor corner is wet or dry
     as the faces beside it are (they turn dry together between 1.2 and 1.4 dx).  A count of
@@ -84,7 +84,7 @@ def test_a_corner_is_judged_like_a_face(gap):
     fl = kind == FLUID
     x[fl] += (gap - 0.5) * DX
     keep = ~fl | np.all(x < 0.2 - 0.4 * DX, axis=1)
-    xw, dry = _wall_flags(x[keep], kind[keep], normal[keep])
+    xw, dry = _wall_flags(detector, x[keep], kind[keep], normal[keep])
     def at(p):
         return int(dry[np.argmin(np.linalg.norm(xw - np.asarray(p), axis=1))])
     faces = {at([0.0, 0.1]), at([0.1, 0.0]), at([0.0, DX]), at([DX, 0.0])}
@@ -92,12 +92,12 @@ def test_a_corner_is_judged_like_a_face(gap):
     assert at([0.0, 0.0]) in faces
 
 
-def test_walls_above_the_water_are_dry():
+def test_walls_above_the_water_are_dry(detector):
     """The same box half full: walls more than h0 above the level are dry, those more than
     h0 below it wet, the floor's corners included."""
     sc, x, kind, normal = box_cloud(2, DX, RATIO, jitter=0.3, seed=3, upper=[0.2, 0.2])
     keep = (kind != FLUID) | (x[:, 1] < 0.1)
-    xw, dry = _wall_flags(x[keep], kind[keep], normal[keep])
+    xw, dry = _wall_flags(detector, x[keep], kind[keep], normal[keep])
     h0 = RATIO * DX
     assert dry[xw[:, 1] > 0.1 + h0].all()
     assert not dry[xw[:, 1] < 0.1 - h0].any()

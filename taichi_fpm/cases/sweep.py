@@ -6,7 +6,8 @@ runs nine solitary waves (H/d = 0.1, 0.1625, ..., 0.6) two at a time (``--jobs``
 own run folder under ``renders/<scene>_sweep/``, then writes ``sweep.csv`` (one row per run:
 the value, exit code, status, the fastest fluid over its steps, the particles removed and
 merged, and what its probes give: the maximum run-up R/d, the crest at each gauge) and, when
-the swept key is a wave height ratio and the scene has a run-up probe, ``runup.png`` with Chan & Street (1970) and Su & Mirie (1980) and the run-up error table.
+the swept key is a wave height ratio and the scene has a run-up probe, ``runup.png`` with
+Chan & Street (1970) and Su & Mirie (1980) and the run-up error table.
 ``sweep.json`` records what the sweep runs; ``taichi-fpm sweep-report DIR... --out DIR``
 joins the runs of several sweep folders into one table and plot.
 
