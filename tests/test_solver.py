@@ -8,7 +8,7 @@ solver.
 import numpy as np
 import pytest
 
-from taichi_fpm.constants import FLUID
+from taichi_fpm.constants import FLUID, STENCIL_QUADRATIC
 from taichi_fpm.scene import load_scene
 from taichi_fpm.solver.simulation import Simulation, SimulationError
 
@@ -100,3 +100,37 @@ def test_the_multigrid_preconditioned_solve_needs_few_iterations(tank):
         first[pre] = Simulation(sc, log=lambda *a: None).step().ppe
     assert first["multigrid"].converged and first["multigrid"].iterations <= 15, first
     assert first["jacobi"].iterations > 5 * first["multigrid"].iterations, first
+
+
+@pytest.mark.parametrize("slip, exact", [(True, True), (False, False)])
+def test_viscous_term_sees_free_slip_walls(slip, exact):
+    """Water sliding uniformly along the floor (u = (1, 0) m/s, the walls at rest): under free
+    slip (Eq. 8, the default) its Laplacian is zero everywhere, the first layers on the floor
+    included, so Eq. 4 gives u~ = u + dt g to rounding.  With ``wall_slip: false`` the floor is
+    no-slip for every term, and the viscous term brakes the layers beside it."""
+    sc = load_scene("scenes/hydrostatic_tank.yaml",
+                    ["discretisation.dx=0.02", "material.viscosity=1.0",
+                     f"discretisation.wall_slip={str(slip).lower()}"])
+    sim = Simulation(sc, log=lambda *a: None)
+    sim.step()                                  # lists and stencils at rest
+    n = sim.f.n[None]
+    st = sim.state()
+    v = sim.f.state.v.to_numpy()
+    fluid = st["kind"][:n] == FLUID
+    v[:n][fluid] = [1.0, 0.0]
+    sim.f.state.v.from_numpy(v)
+    dt = 1e-3
+    sim.stepper.intermediate_velocity(dt)
+    ut = sim.f.u_tilde.to_numpy()[:n]
+    x = sim.f.state.x.to_numpy()[:n]
+    h0 = sc.discretisation.support_ratio * sc.discretisation.dx
+    quad = sim.f.stencil.to_numpy()[:n] == STENCIL_QUADRATIC
+    # away from the side walls, whose normal velocity is 0 under the uniform x-flow
+    mid = fluid & quad & (x[:, 0] > h0 + 0.03) & (x[:, 0] < 0.4 - h0 - 0.03)
+    near_floor = mid & (x[:, 1] < h0)
+    assert near_floor.sum() >= 10
+    err = np.abs(ut[mid, 0] - 1.0)
+    if exact:      # rounding of a Laplacian of about 1 / dx^2 = 2.5e3 times dt nu = 1e-6
+        assert err.max() < 1e-9, err.max()
+    else:          # braked by order dt nu U / dx^2 = 2.5e-3 beside the floor
+        assert np.abs(ut[near_floor, 0] - 1.0).max() > 1e-4
