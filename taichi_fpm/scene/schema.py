@@ -115,7 +115,8 @@ class Discretisation:
                                  "from the fluid with grad p = rho (f - a) (Adami et al. 2012)")
     wall_slip: bool = key(True, kind="bool",
                           doc="wall particles carry the tangential velocity of the fluid next "
-                              "to them in div u~ (free slip, Eq. 8); false: the wall's own")
+                              "to them in div u~ and in the viscous term (free slip, Eq. 8); "
+                              "false: the wall's own (no slip)")
     merge: float = key(0.5, kind="float", minimum=0.0, maximum=0.9,
                        doc="fluid points closer than this fraction of dx after the advection "
                            "are merged into one at their midpoint (mean velocity and "
