@@ -59,13 +59,14 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     ======================  ===========================  ================================
     state sorted backup     3 x ((3d + 1) F + 4 I)       3 x (56 + 16) = 216
       (Particle: x v normal p, kind id anchor body)
-    index_of nnbr active    11 I                         44
+    index_of nnbr active    12 I                         48
     stencil n_usable row
-    surface partner;
+    surface partner ncol;
     cell_id perm
     (neighbours.py) mg_cell
     mg_cv                   d I                          8
-    nbr                     K I                          216
+    nbr c_col               2 K I                        432
+    c_pre (f32 always)      K x 4                        216
     c_grad, c_lap, c_row,   (d + 3) K F                  2160
       w_nbr
     mls_L g0 H m            (nb^2 + 2 nb + d nb) F       (36 + 12 + 12) x 8 = 480
@@ -77,14 +78,14 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
       nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 3332 bytes; 3D f64 at ratio 3 (K = 189): 11628 bytes.  Plus, per
+    2D f64 at ratio 3: 3768 bytes; 3D f64 at ratio 3 (K = 189): 13144 bytes.  Plus, per
     particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`
     (and their lanes' sums, 32 sqrt(capacity / 64) bytes in all: left out).
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
-    return (3 * struct + 11 * I + d * I + K * I + (d + 3) * K * F + (nb * nb + 2 * nb + d * nb) * F
+    return (3 * struct + 12 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F + (nb * nb + 2 * nb + d * nb) * F
             + 13 * F + (6 * d + 1) * F)
 
 

@@ -93,7 +93,14 @@ class Fields:
 
         # Pressure solve (bicgstab.py): row coefficients, right side and Krylov vectors
         self.row = ti.field(ti.i32, shape=capacity)      # ROW_* type
+        # c_row is compact: the row's non-zero coefficients first, in neighbour order, at the
+        # columns c_col, ncol of them (0 for an identity row: p_i = b_i); c_pre is c_row in
+        # f32 for the preconditioner's sweeps (any fixed M will do there, and a sweep is
+        # bound by the bytes it reads)
         self.c_row = ti.field(float, shape=(capacity, max_neighbours))
+        self.c_col = ti.field(ti.i32, shape=(capacity, max_neighbours))
+        self.c_pre = ti.field(ti.f32, shape=(capacity, max_neighbours))
+        self.ncol = ti.field(ti.i32, shape=capacity)
         self.rhs = ti.field(float, shape=capacity)
         self.sol = ti.field(float, shape=capacity)
         self.kr = {name: ti.field(float, shape=capacity)

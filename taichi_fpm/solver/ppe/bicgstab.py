@@ -1,8 +1,9 @@
 """Matrix-free BiCGSTAB (van der Vorst 1992) over the stencil operator, right-preconditioned.
 
-The operator is (A x)_i = sum_k c_row[i, k] x[nbr[i, k]]; a row with no neighbour list (dummy
-particles) is the identity.  Each row and its right side are scaled by the row's diagonal once,
-before the solve (``PressureRows.assemble``), so the residual is that of the scaled system.
+The operator is (A x)_i = sum_k c_row[i, k] x[c_col[i, k]] over the row's non-zero
+coefficients; a row with none (dummies, dry walls, the free surface) is the identity.  Each
+row and its right side are scaled by the row's diagonal once, before the solve
+(``PressureRows.assemble``), so the residual is that of the scaled system.
 With a preconditioner M (``multigrid.CellMultigrid``) the iteration solves A M^-1 y = b,
 x = M^-1 y: the residual it tests is still the true one of the scaled system.  Without one it
 is plain BiCGSTAB on the scaled system (Jacobi preconditioning).
@@ -56,10 +57,10 @@ class BiCGSTAB:
     @ti.func
     def apply(self, src: ti.template(), i):
         s = 0.0
-        if self.f.nnbr[i] == 0:
+        if self.f.ncol[i] == 0:        # an identity row (PressureRows._compact)
             s = src[i]
-        for k in range(self.f.nnbr[i]):
-            s += self.f.c_row[i, k] * src[self.f.nbr[i, k]]
+        for k in range(self.f.ncol[i]):
+            s += self.f.c_row[i, k] * src[self.f.c_col[i, k]]
         return s
 
     @ti.kernel

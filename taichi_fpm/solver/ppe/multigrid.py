@@ -16,6 +16,9 @@ neighbour search (docs/method.md §1.7).
   derivatives, off-diagonals 3.6 times the diagonal) take l1-Jacobi sweeps instead: plain
   Jacobi does not contract on them (223 iterations instead of 15 on the dam break's first
   solve with Neumann walls).
+- The particles' level reads the rows' coefficients in f32 (``Fields.c_pre``): its sweeps
+  are bound by the bytes they read, and any fixed M serves as a preconditioner (the outer
+  iteration's operator and residual stay in the working precision).
 - The loops over a stencil's 3^d slots and a cell's 2^d children are runtime loops: unrolled,
   the 3D kernels took minutes to compile.
 - Levels of more than MG_TAIL cells run in parallel kernels, one per sweep; the smaller ones
@@ -106,7 +109,7 @@ class CellMultigrid(CellGrid):
             w = OMEGA
             if self.f.row[i] == ROW_NEUMANN:
                 l1 = 0.0
-                for k in range(self.f.nnbr[i]):
+                for k in range(self.f.ncol[i]):
                     l1 += ti.abs(self.f.c_row[i, k])
                 w = 1.0 / ti.max(l1, 1e-30)
             self.f.mg_w[i] = w
@@ -122,8 +125,8 @@ class CellMultigrid(CellGrid):
             g = self.grid_index(vc)
             for i in range(self.f.cell_start[g], self.f.cell_start[g + 1]):
                 if self.live(i):
-                    for k in range(self.f.nnbr[i]):
-                        j = self.f.nbr[i, k]
+                    for k in range(self.f.ncol[i]):
+                        j = self.f.c_col[i, k]
                         if self.live(j):
                             acc[self.slot(self.f.mg_cv[j] - vc)] += self.f.c_row[i, k]
             for o in range(3 ** self.dim):
@@ -378,14 +381,19 @@ class CellMultigrid(CellGrid):
             g[i] = zi
 
     @ti.func
+    def _row(self, i, z: ti.template()):
+        """(A z)_i over live row i's compact coefficients, in f32 (``Fields.c_pre``)."""
+        s = 0.0
+        for k in range(self.f.ncol[i]):
+            s += ti.cast(self.f.c_pre[i, k], float) * z[self.f.c_col[i, k]]
+        return s
+
+    @ti.func
     def _jacobi(self, r: ti.template(), z: ti.template(), dst: ti.template()):
         """One Jacobi sweep on the live rows, dst = z + w (r - A z); dst = r elsewhere."""
         for i in range(self.f.n[None]):
             if self.live(i):
-                s = 0.0
-                for k in range(self.f.nnbr[i]):
-                    s += self.f.c_row[i, k] * z[self.f.nbr[i, k]]
-                dst[i] = z[i] + self.f.mg_w[i] * (r[i] - s)
+                dst[i] = z[i] + self.f.mg_w[i] * (r[i] - self._row(i, z))
             else:
                 dst[i] = r[i]
 
@@ -397,9 +405,7 @@ class CellMultigrid(CellGrid):
         self._first_sweep(r, g)
         for i in range(self.f.n[None]):
             if self.live(i):
-                s = 0.0
-                for k in range(self.f.nnbr[i]):
-                    s += self.f.c_row[i, k] * g[self.f.nbr[i, k]]
+                s = self._row(i, g)
                 w = self.f.mg_w[i]
                 z[i] = w * r[i] + w * (r[i] - s)
             else:
@@ -411,10 +417,7 @@ class CellMultigrid(CellGrid):
             s = 0.0
             for i in range(self.f.cell_start[gc], self.f.cell_start[gc + 1]):
                 if self.live(i):
-                    ri = r[i]
-                    for k in range(self.f.nnbr[i]):
-                        ri -= self.f.c_row[i, k] * z[self.f.nbr[i, k]]
-                    s += ri
+                    s += r[i] - self._row(i, z)
             self.f.mg_b[off + c] = s
             self.f.mg_x[off + c] = OMEGA * s * self.f.mg_inv[off + c]
 

@@ -11,7 +11,7 @@ Each particle is one row, by its type (``Fields.row``):
   ROW_NONE       dummy, dry wall, escaped:                           p_i = 0
 After assembly every row and its right side are divided by the row's diagonal (Jacobi
 scaling): Neumann rows scale like 1/h and Laplacian rows like 1/h^2, so unscaled the system
-is badly conditioned.
+is badly conditioned.  Then each row keeps only its non-zero coefficients (``_compact``).
 """
 import taichi as ti
 
@@ -134,3 +134,20 @@ class PressureRows:
                 for k in range(self.f.nnbr[i]):
                     self.f.c_row[i, k] /= d
                 self.f.rhs[i] /= d
+            self._compact(i)
+
+    @ti.func
+    def _compact(self, i):
+        """Row i's non-zero coefficients to the front of c_row, in order, with their columns:
+        the zeros (dummies, dry walls, other walls in an extrapolation) would be read in every
+        sweep.  Rows that are p_i = b_i (free surface, dry walls) keep none."""
+        m = 0
+        if self.f.row[i] != ROW_NONE and self.f.row[i] != ROW_DIRICHLET:
+            for k in range(self.f.nnbr[i]):
+                c = self.f.c_row[i, k]
+                if c != 0.0:
+                    self.f.c_row[i, m] = c
+                    self.f.c_col[i, m] = self.f.nbr[i, k]
+                    self.f.c_pre[i, m] = ti.cast(c, ti.f32)
+                    m += 1
+        self.f.ncol[i] = m
