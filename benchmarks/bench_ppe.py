@@ -2,7 +2,7 @@
 3D barrier case) at dx, dx/2 and dx/4, with the multigrid preconditioner and with the plain
 (Jacobi-scaled) solve.
 
-    python benchmarks/bench_ppe.py [--steps 100] [--3d]
+    python benchmarks/bench_ppe.py [--steps 100] [--3d] [--precond multigrid|jacobi]
 
 For each resolution: the first solve (cold: hydrostatics from p = 0 in one solve), then the
 mean and largest iteration count and the PPE time over the next --steps steps (warm starts,
@@ -44,6 +44,8 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--3d", dest="three", action="store_true")
     ap.add_argument("--levels", type=int, default=3, help="resolutions: dx, dx/2, ... (default 3)")
+    ap.add_argument("--precond", choices=("multigrid", "jacobi"), action="append",
+                    help="only this preconditioner (repeatable; default both)")
     a = ap.parse_args()
     fpm.init("cpu", "f64")
     cases = [("dam_break_2d", 0.0027)] + ([("dam_break_3d_obstacle", 0.0053)] if a.three else [])
@@ -54,7 +56,7 @@ def main() -> int:
               f"{'ppe ms/step':>12} {'ms/step':>8}")
         for k in range(a.levels):
             dx = dx0 / 2 ** k
-            for pre in ("multigrid", "jacobi"):
+            for pre in a.precond or ("multigrid", "jacobi"):
                 r = case(scene, dx, pre, a.steps)
                 print(f"  {1e3 * dx:7.3f} {r['n']:8d} | {pre:>9} {r['first']:6d} {r['mean']:6.1f} "
                       f"{r['max']:5d} {r['ppe_ms']:12.1f} {r['step_ms']:8.1f}", flush=True)

@@ -134,3 +134,37 @@ def test_viscous_term_sees_free_slip_walls(slip, exact):
         assert err.max() < 1e-9, err.max()
     else:          # braked by order dt nu U / dx^2 = 2.5e-3 beside the floor
         assert np.abs(ut[near_floor, 0] - 1.0).max() > 1e-4
+
+
+@pytest.mark.parametrize("slip", [True, False])
+def test_shifting_taylor_fix_sees_free_slip_walls(slip):
+    """The same sliding flow through the shifting's Taylor fix u_i += (dr_i . grad) u_i: under
+    free slip the gradient of a uniform u is zero at the floor too, so the fix changes nothing;
+    with the walls at their own velocity it reads a shear layer there and feeds it (the 3D
+    barrier case's film on the far wall went from 5 to 9.5 m/s that way)."""
+    sc = load_scene("scenes/hydrostatic_tank.yaml",
+                    ["discretisation.dx=0.02", f"discretisation.wall_slip={str(slip).lower()}"])
+    sim = Simulation(sc, log=lambda *a: None)
+    sim.step()
+    n = sim.f.n[None]
+    kind = sim.f.state.kind.to_numpy()[:n]
+    v = sim.f.state.v.to_numpy()
+    fluid = kind == FLUID
+    v[:n][fluid] = [1.0, 0.0]
+    sim.f.state.v.from_numpy(v)
+    cloud = sim.stepper.k.cloud
+    cloud.speeds()                       # the shift's scale, alpha = U_max dt
+    cloud.shift(1e-3)
+    dr = sim.f.dr.to_numpy()[:n]
+    dv = sim.f.dv.to_numpy()[:n]
+    x = sim.f.state.x.to_numpy()[:n]
+    quad = sim.f.stencil.to_numpy()[:n] == STENCIL_QUADRATIC
+    h0 = sc.discretisation.support_ratio * sc.discretisation.dx
+    near_floor = fluid & quad & (x[:, 1] < h0) & (x[:, 0] > h0 + 0.03) & (x[:, 0] < 0.4 - h0 - 0.03)
+    shifted = near_floor & (np.abs(dr[:, 1]) > 1e-9)
+    assert shifted.sum() >= 5                       # the fix has something to act on
+    change = np.abs(dv[shifted, 0]).max() / np.abs(dr[shifted, 1]).max()   # ~ du/dy read, 1/s
+    if slip:     # rounding of a gradient of about 1 / dx = 50 per metre
+        assert change < 1e-9, change
+    else:        # u jumps from 1 to 0 over about dx: a gradient of order 1 / dx
+        assert change > 1.0, change

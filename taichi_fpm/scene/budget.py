@@ -73,12 +73,12 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     rhs sol, 10 Krylov      13 F                         104
       (4 for the multigrid),
       mg_w
-    u_tilde grad_n dr dv    (6 d + 1) F                  104
+    u_tilde grad_n dr dv    (7 d + 1) F                  120
       moment moment_fluid
-      nsum
+      v_slip nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 3768 bytes; 3D f64 at ratio 3 (K = 189): 13144 bytes.  Plus, per
+    2D f64 at ratio 3: 3784 bytes; 3D f64 at ratio 3 (K = 189): 13168 bytes.  Plus, per
     particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`
     (and their lanes' sums, 32 sqrt(capacity / 64) bytes in all: left out).
     """
@@ -86,7 +86,7 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
     return (3 * struct + 12 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F + (nb * nb + 2 * nb + d * nb) * F
-            + 13 * F + (6 * d + 1) * F)
+            + 13 * F + (7 * d + 1) * F)
 
 
 def bytes_per_cell(dim: int, precision: str = "f64") -> int:

@@ -10,7 +10,7 @@ from ..constants import (D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_MIN_GAP
                          STENCIL_NONE, STENCIL_QUADRATIC, WALL)
 from .fields import Fields
 from .stencils import ballistic
-from .walls import guarded, wall_distance
+from .walls import guarded, set_slip_velocities, wall_distance
 from .weights import pair_weight
 
 
@@ -215,7 +215,9 @@ class PointCloud:
         """Particle shifting after Xu et al. (2009): dr_i = C alpha sum_j (rbar_i/r_ij)^2 e_ij
         over fluid and wall neighbours closer than 2 dx (e_ij = unit vector from j to i,
         rbar_i their mean distance, alpha = U_max dt); on the free surface only the tangential
-        part. Then the first-order Taylor fix u_i += (dr_i . grad) u_i.  Only points with a
+        part. Then the first-order Taylor fix u_i += (dr_i . grad) u_i, the walls at their
+        free-slip velocity (with their own, a film on a wall read a shear layer that the fix
+        fed at every step: 5 to 9.5 m/s in the 3D barrier case).  Only points with a
         quadratic fit shift: a linear fit's gradient made the Taylor fix kick (§5.1)."""
         coefficient, limit = self.f.prm[None].shift_coefficient, self.f.prm[None].shift_limit
         dx, guard = self.f.prm[None].dx, self.f.prm[None].guard
@@ -249,13 +251,18 @@ class PointCloud:
                     dr *= limit / m
                 ti.atomic_max(self.f.diag[D_SHIFT_MAX], dr.norm())
             self.f.dr[i] = dr
+        set_slip_velocities(self.f, True)
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
                 dr = self.f.dr[i]
                 du = ti.Vector.zero(float, self.dim)
                 if self.f.stencil[i] == STENCIL_QUADRATIC:
                     for k in range(self.f.nnbr[i]):
-                        du += dr.dot(self.f.c_grad[i, k]) * self.f.state[self.f.nbr[i, k]].v
+                        j = self.f.nbr[i, k]
+                        vj = self.f.state[j].v
+                        if self.f.state[j].kind == WALL:
+                            vj = self.f.v_slip[j]
+                        du += dr.dot(self.f.c_grad[i, k]) * vj
                 self.f.dv[i] = du
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:

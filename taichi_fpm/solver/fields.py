@@ -144,6 +144,8 @@ class Fields:
 
         # Time step (velocity.py, surface.py, cloud.py)
         self.u_tilde = ti.Vector.field(dim, float, shape=capacity)  # intermediate velocity
+        # wall points: their free-slip velocity (walls.slip_velocity) for the derivatives of u
+        self.v_slip = ti.Vector.field(dim, float, shape=capacity)
         self.nsum = ti.field(float, shape=capacity)                  # kernel sum, Eq. 28
         self.grad_n = ti.Vector.field(dim, float, shape=capacity)    # its gradient (shifting)
         # its first moments sum_j w_ij (r_j - r_i), over every counted neighbour and over the

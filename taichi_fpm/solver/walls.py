@@ -8,9 +8,43 @@ tank is guarded exactly.
 """
 import taichi as ti
 
-from ..constants import DUMMY, WALL
+from ..constants import DUMMY, FLUID, WALL
 from .fields import Fields
 from .rigid import from_box_frame, to_box_frame, velocity_at
+from .weights import pair_weight
+
+
+@ti.func
+def slip_velocity(f: ti.template(), i, uw, u: ti.template()):
+    """Wall point i's velocity under free slip (Eq. 8: du_t/dn = 0): the normal part of uw
+    (the wall's) and the tangential part of the w-weighted mean of u over its fluid
+    neighbours; uw itself where no fluid is beside it or the walls are no-slip
+    (``wall_slip: false``)."""
+    n = f.state[i].normal
+    avg = ti.Vector.zero(float, f.dim)
+    ws = 0.0
+    for k in range(f.nnbr[i]):
+        j = f.nbr[i, k]
+        if f.state[j].kind == FLUID:
+            w = pair_weight(f, i, j)
+            avg += w * u[j]
+            ws += w
+    ut = uw
+    if ws > 0.0 and f.prm[None].slip:
+        avg /= ws
+        ut = avg - avg.dot(n) * n + n.dot(uw) * n
+    return ut
+
+
+@ti.func
+def set_slip_velocities(f: ti.template(), on):
+    """``v_slip`` of every wall point from the velocities in the state (if ``on``), for the
+    derivatives of u that read walls (Eq. 4's Laplacian, the shifting's Taylor fix): their
+    own velocity would make the wall no-slip there, where the pressure equation has it free
+    slip.  A loop at the caller's top level (a parallel one)."""
+    for i in range(f.n[None]):
+        if on and f.state[i].kind == WALL:
+            f.v_slip[i] = slip_velocity(f, i, f.state[i].v, f.state.v)
 
 
 @ti.func
