@@ -102,32 +102,39 @@ def test_the_multigrid_preconditioned_solve_needs_few_iterations(tank):
     assert first["jacobi"].iterations > 5 * first["multigrid"].iterations, first
 
 
-@pytest.mark.parametrize("slip, exact", [(True, True), (False, False)])
-def test_viscous_term_sees_free_slip_walls(slip, exact):
-    """Water sliding uniformly along the floor (u = (1, 0) m/s, the walls at rest): under free
-    slip (Eq. 8, the default) its Laplacian is zero everywhere, the first layers on the floor
-    included, so Eq. 4 gives u~ = u + dt g to rounding.  With ``wall_slip: false`` the floor is
-    no-slip for every term, and the viscous term brakes the layers beside it."""
+def sliding_tank(slip, *sets):
+    """The scene's tank (dx 2 cm) after one step at rest (lists and stencils built), then its
+    water set sliding uniformly along the floor, u = (1, 0) m/s, the walls at rest.  Returns
+    the simulation, its particle count, and the quadratic-fit fluid points away from the side
+    walls (whose normal velocity is 0 under this flow) and, of them, those within h0 of the
+    floor."""
     sc = load_scene("scenes/hydrostatic_tank.yaml",
-                    ["discretisation.dx=0.02", "material.viscosity=1.0",
-                     f"discretisation.wall_slip={str(slip).lower()}"])
+                    ["discretisation.dx=0.02", f"discretisation.wall_slip={str(slip).lower()}",
+                     *sets])
     sim = Simulation(sc, log=lambda *a: None)
-    sim.step()                                  # lists and stencils at rest
+    sim.step()
     n = sim.f.n[None]
-    st = sim.state()
+    fluid = sim.f.state.kind.to_numpy()[:n] == FLUID
     v = sim.f.state.v.to_numpy()
-    fluid = st["kind"][:n] == FLUID
     v[:n][fluid] = [1.0, 0.0]
     sim.f.state.v.from_numpy(v)
-    dt = 1e-3
-    sim.stepper.intermediate_velocity(dt)
-    ut = sim.f.u_tilde.to_numpy()[:n]
     x = sim.f.state.x.to_numpy()[:n]
     h0 = sc.discretisation.support_ratio * sc.discretisation.dx
     quad = sim.f.stencil.to_numpy()[:n] == STENCIL_QUADRATIC
-    # away from the side walls, whose normal velocity is 0 under the uniform x-flow
     mid = fluid & quad & (x[:, 0] > h0 + 0.03) & (x[:, 0] < 0.4 - h0 - 0.03)
-    near_floor = mid & (x[:, 1] < h0)
+    return sim, n, mid, mid & (x[:, 1] < h0)
+
+
+@pytest.mark.parametrize("slip, exact", [(True, True), (False, False)])
+def test_viscous_term_sees_free_slip_walls(slip, exact):
+    """Water sliding uniformly along the floor: under free slip (Eq. 8, the default) its
+    Laplacian is zero everywhere, the first layers on the floor included, so Eq. 4 gives
+    u~ = u + dt g to rounding.  With ``wall_slip: false`` the floor is no-slip for every term,
+    and the viscous term brakes the layers beside it."""
+    sim, n, mid, near_floor = sliding_tank(slip, "material.viscosity=1.0")
+    dt = 1e-3
+    sim.stepper.intermediate_velocity(dt)
+    ut = sim.f.u_tilde.to_numpy()[:n]
     assert near_floor.sum() >= 10
     err = np.abs(ut[mid, 0] - 1.0)
     if exact:      # rounding of a Laplacian of about 1 / dx^2 = 2.5e3 times dt nu = 1e-6
@@ -142,25 +149,12 @@ def test_shifting_taylor_fix_sees_free_slip_walls(slip):
     free slip the gradient of a uniform u is zero at the floor too, so the fix changes nothing;
     with the walls at their own velocity it reads a shear layer there and feeds it (the 3D
     barrier case's film on the far wall went from 5 to 9.5 m/s that way)."""
-    sc = load_scene("scenes/hydrostatic_tank.yaml",
-                    ["discretisation.dx=0.02", f"discretisation.wall_slip={str(slip).lower()}"])
-    sim = Simulation(sc, log=lambda *a: None)
-    sim.step()
-    n = sim.f.n[None]
-    kind = sim.f.state.kind.to_numpy()[:n]
-    v = sim.f.state.v.to_numpy()
-    fluid = kind == FLUID
-    v[:n][fluid] = [1.0, 0.0]
-    sim.f.state.v.from_numpy(v)
+    sim, n, mid, near_floor = sliding_tank(slip)
     cloud = sim.stepper.k.cloud
     cloud.speeds()                       # the shift's scale, alpha = U_max dt
     cloud.shift(1e-3)
     dr = sim.f.dr.to_numpy()[:n]
     dv = sim.f.dv.to_numpy()[:n]
-    x = sim.f.state.x.to_numpy()[:n]
-    quad = sim.f.stencil.to_numpy()[:n] == STENCIL_QUADRATIC
-    h0 = sc.discretisation.support_ratio * sc.discretisation.dx
-    near_floor = fluid & quad & (x[:, 1] < h0) & (x[:, 0] > h0 + 0.03) & (x[:, 0] < 0.4 - h0 - 0.03)
     shifted = near_floor & (np.abs(dr[:, 1]) > 1e-9)
     assert shifted.sum() >= 5                       # the fix has something to act on
     change = np.abs(dv[shifted, 0]).max() / np.abs(dr[shifted, 1]).max()   # ~ du/dy read, 1/s

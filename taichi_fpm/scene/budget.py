@@ -85,8 +85,8 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
-    return (3 * struct + 12 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F + (nb * nb + 2 * nb + d * nb) * F
-            + 13 * F + (7 * d + 1) * F)
+    return (3 * struct + 12 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F
+            + (nb * nb + 2 * nb + d * nb) * F + 13 * F + (7 * d + 1) * F)
 
 
 def bytes_per_cell(dim: int, precision: str = "f64") -> int:

@@ -10,7 +10,7 @@ from ..constants import (D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_MIN_GAP
                          STENCIL_NONE, STENCIL_QUADRATIC, WALL)
 from .fields import Fields
 from .stencils import ballistic
-from .walls import guarded, set_slip_velocities, wall_distance
+from .walls import guarded, set_slip_velocities, velocity_for_derivatives, wall_distance
 from .weights import pair_weight
 
 
@@ -258,10 +258,7 @@ class PointCloud:
                 du = ti.Vector.zero(float, self.dim)
                 if self.f.stencil[i] == STENCIL_QUADRATIC:
                     for k in range(self.f.nnbr[i]):
-                        j = self.f.nbr[i, k]
-                        vj = self.f.state[j].v
-                        if self.f.state[j].kind == WALL:
-                            vj = self.f.v_slip[j]
+                        vj = velocity_for_derivatives(self.f, self.f.nbr[i, k])
                         du += dr.dot(self.f.c_grad[i, k]) * vj
                 self.f.dv[i] = du
         for i in range(self.f.n[None]):

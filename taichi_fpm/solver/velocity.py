@@ -5,7 +5,7 @@ import taichi as ti
 from ..constants import FLUID, STENCIL_QUADRATIC, WALL
 from .fields import Fields
 from .rigid import acceleration_at, velocity_at
-from .walls import set_slip_velocities, slip_velocity
+from .walls import set_slip_velocities, slip_velocity, velocity_for_derivatives
 
 
 @ti.data_oriented
@@ -32,10 +32,7 @@ class IntermediateVelocity:
                 lap = ti.Vector.zero(float, self.dim)
                 if nu > 0.0 and self.f.stencil[i] == STENCIL_QUADRATIC:
                     for k in range(self.f.nnbr[i]):
-                        j = self.f.nbr[i, k]
-                        uj = self.f.state[j].v
-                        if self.f.state[j].kind == WALL:
-                            uj = self.f.v_slip[j]
+                        uj = velocity_for_derivatives(self.f, self.f.nbr[i, k])
                         lap += self.f.c_lap[i, k] * uj
                 ut = self.f.state[i].v + dt * (nu * lap + f)
             self.f.u_tilde[i] = ut

@@ -37,6 +37,16 @@ def slip_velocity(f: ti.template(), i, uw, u: ti.template()):
 
 
 @ti.func
+def velocity_for_derivatives(f: ti.template(), j):
+    """Neighbour j's velocity as a derivative of u reads it: a wall point's ``v_slip``, any
+    other point's own."""
+    u = f.state[j].v
+    if f.state[j].kind == WALL:
+        u = f.v_slip[j]
+    return u
+
+
+@ti.func
 def set_slip_velocities(f: ti.template(), on):
     """``v_slip`` of every wall point from the velocities in the state (if ``on``), for the
     derivatives of u that read walls (Eq. 4's Laplacian, the shifting's Taylor fix): their
