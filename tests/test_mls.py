@@ -224,6 +224,47 @@ def test_a_thin_triangle_is_no_fit():
     assert np.all(g[first] == 0.0)
 
 
+# The dam break at dx/2 (1.35 mm) at t = 1.067 s: a free-surface point in a one-point film on
+# the floor, as its stencil saw it (offsets in dx, to 0.001 dx; h0 = 3 dx): its fluid neighbours
+# (kind 0) within 0.05 dx of its own height, the floor's wall points (kind 1) 0.53 dx below.
+FILM = np.array([[0.0, 0.0, 0], [-2.291, 0.033, 0], [-1.505, 0.044, 0], [-0.813, 0.017, 0],
+                 [0.93, -0.024, 0], [2.686, -0.033, 0], [-2.343, -0.533, 1], [-1.344, -0.533, 1],
+                 [-0.345, -0.533, 1], [0.654, -0.533, 1], [1.654, -0.533, 1], [2.653, -0.533, 1]])
+
+
+@pytest.mark.parametrize("surface", [True, False])
+def test_an_ill_posed_quadratic_fit_at_the_surface_falls_back(surface):
+    """The film's quadratic fit exists, but its gradient amplifies the data 416 times (a flat
+    lattice surface: 13; MAX_AMPLIFICATION_QUADRATIC 100): its y-derivative rests on the
+    neighbours' 0.05 dx spread in height, and beside impact pressure it gave a 21 m/s kick in one
+    step.  On the free surface it falls back to the linear fit (exact linear gradients); inside
+    the water (no surface flag) the rule does not apply and the quadratic fit stays."""
+    from taichi_fpm.solver.stencils import MAX_AMPLIFICATION_QUADRATIC
+    c = core(2)
+    dx, h0 = 0.01, 0.03
+    flat = np.stack(np.meshgrid(np.arange(-6, 7), np.arange(-6, 1), indexing="ij"),
+                    -1).reshape(-1, 2) * dx + [1.0, 0.0]          # a lattice, its top at y = 0
+    x = np.concatenate([FILM[:, :2] * dx, flat])
+    kind = np.concatenate([FILM[:, 2], np.full(len(flat), FLUID)]).astype(np.int32)
+    s = load(c, x, kind, radius=h0)
+    n = len(x)
+    set_values(c.f.surface, np.full(n, int(surface), np.int32), c.f.capacity)
+    configure(c.f, h0, "gaussian", "diffuse")
+    build(c)
+    status = c.f.stencil.to_numpy()[:n]
+    film = np.flatnonzero(np.all(np.abs(s["x"]) < 1e-12, axis=1))[0]
+    top = np.flatnonzero(np.all(np.abs(s["x"] - [1.0, 0.0]) < 1e-12, axis=1))[0]
+    assert status[top] == STENCIL_QUADRATIC                  # a sound surface fit stays
+    g, lap, nd = apply_all(c, 0.3 + 1.5 * s["x"][:, 0] - 0.7 * s["x"][:, 1])
+    if surface:
+        assert status[film] == STENCIL_LINEAR
+        assert np.abs(g[film] - [1.5, -0.7]).max() < 1e-9
+    else:
+        assert status[film] == STENCIL_QUADRATIC
+        cg = c.f.c_grad.to_numpy()[film, :c.f.nnbr.to_numpy()[film]]
+        assert h0 * np.linalg.norm(cg, axis=1).sum() > 4 * MAX_AMPLIFICATION_QUADRATIC
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_collinear_neighbourhoods(mode):
     """Wall particles along a line only.

@@ -20,11 +20,12 @@ moment matrix has a tiny Cholesky pivot (relative to its diagonal), or fewer usa
 ``discretisation.quadratic_margin`` times the basis terms, is fitted with the linear basis (first
 derivatives only, no Laplacian: STENCIL_LINEAR); fewer than dim + 1 usable points, a failed
 linear fit, or a linear fit that amplifies the data more than MAX_AMPLIFICATION gives
-STENCIL_NONE (no derivatives at all).
+STENCIL_NONE (no derivatives at all).  A free-surface point's quadratic fit that amplifies more
+than MAX_AMPLIFICATION_QUADRATIC is not well posed either: it falls back to the linear fit.
 """
 import taichi as ti
 
-from ..constants import DUMMY, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, WALL
+from ..constants import DUMMY, FLUID, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, WALL
 from .fields import Fields
 from .weights import n_basis, weight_slopes
 
@@ -36,6 +37,13 @@ from .weights import n_basis, weight_slopes
 #: line) had 111 and kicked the droplet from 3.8 to 12.6 m/s in one step
 #: (docs/solver-notes.md, "A droplet's thin triangle")
 MAX_AMPLIFICATION = 26.0
+#: a quadratic fit at a free-surface point that amplifies more than this is no quadratic fit
+#: (the linear one is tried).  Eight times the flat lattice surface's 13: sound surface fits of
+#: the disordered cloud stay under 40 in 2D (one of 250,000 at 52) and are 0.04 % of those
+#: above it in 3D, where single fits of 100-5,000 (neighbours nearly in a plane) gave one-step
+#: kicks of 7-29 m/s next to impact pressure; at 200 a fit of 175 still kicked a point to 7.3
+#: m/s (docs/solver-notes.md, "Tenth session")
+MAX_AMPLIFICATION_QUADRATIC = 100.0
 
 
 @ti.data_oriented
@@ -184,19 +192,30 @@ class Stencils:
                     if status == STENCIL_NONE:
                         L, ok, m = self.fit(S, quadratic)
                         if ok:
-                            status = STENCIL_LINEAR - quadratic
                             self.first_solves(i, L, m)
+                            if self.well_posed(i, quadratic):
+                                status = STENCIL_LINEAR - quadratic
                         quadratic = 0
-                if status == STENCIL_LINEAR and self.amplification(i) > MAX_AMPLIFICATION:
-                    status = STENCIL_NONE
                 ti.atomic_add(self.counts[status], 1)
             self.f.stencil[i] = status
 
     @ti.func
-    def amplification(self, i):
-        """h0 sum_k |c_grad_ik| of a linear fit (its diffuse gradient, Eq. 26): how much the
+    def well_posed(self, i, quadratic: ti.i32) -> ti.i32:
+        """A linear fit within MAX_AMPLIFICATION; a quadratic fit at a free-surface fluid point
+        within MAX_AMPLIFICATION_QUADRATIC (inside the water the quadratic fits stay under 20
+        and an ill-posed row is repaired by merging, docs/method.md §1.12)."""
+        ok = 1
+        if not quadratic:
+            ok = self.amplification(i, 0) <= MAX_AMPLIFICATION
+        elif self.f.state[i].kind == FLUID and self.f.surface[i] != 0:
+            ok = self.amplification(i, 1) <= MAX_AMPLIFICATION_QUADRATIC
+        return ok
+
+    @ti.func
+    def amplification(self, i, quadratic: ti.i32):
+        """h0 sum_k |c_grad_ik| of i's fit (its diffuse gradient, Eq. 26): how much the
         gradient can amplify the data's differences over the support."""
-        m = self.mask(0)
+        m = self.mask(quadratic)
         H = self.f.mls_H[i]
         a = 0.0
         for k in range(self.f.nnbr[i]):
