@@ -37,12 +37,11 @@ from .weights import n_basis, weight_slopes
 #: line) had 111 and kicked the droplet from 3.8 to 12.6 m/s in one step
 #: (docs/solver-notes.md, "A droplet's thin triangle")
 MAX_AMPLIFICATION = 26.0
-#: a quadratic fit at a free-surface point that amplifies more than this is no quadratic fit
-#: (the linear one is tried).  Eight times the flat lattice surface's 13: sound surface fits of
-#: the disordered cloud stay under 40 in 2D (one of 250,000 at 52) and are 0.04 % of those
-#: above it in 3D, where single fits of 100-5,000 (neighbours nearly in a plane) gave one-step
-#: kicks of 7-29 m/s next to impact pressure; at 200 a fit of 175 still kicked a point to 7.3
-#: m/s (docs/solver-notes.md, "Tenth session")
+#: a quadratic fit at a free-surface fluid point that amplifies more than this is not well posed:
+#: the linear fit is tried.  A flat lattice surface has 13; the disordered surface of the runs
+#: has 99 % below 25 (2D) and 35 (3D), and a thin tail of fits on neighbours nearly in a plane
+#: (0.04 % above 100 in 3D) that reach 5,000 and gave one-step kicks of 7-29 m/s beside impact
+#: pressure.  At 200 a fit of 175 still kicked (docs/method.md §2.5)
 MAX_AMPLIFICATION_QUADRATIC = 100.0
 
 
@@ -202,7 +201,7 @@ class Stencils:
     @ti.func
     def well_posed(self, i, quadratic: ti.i32) -> ti.i32:
         """A linear fit within MAX_AMPLIFICATION; a quadratic fit at a free-surface fluid point
-        within MAX_AMPLIFICATION_QUADRATIC (inside the water the quadratic fits stay under 20
+        within MAX_AMPLIFICATION_QUADRATIC (inside the water the quadratic fits stay under 21
         and an ill-posed row is repaired by merging, docs/method.md §1.12)."""
         ok = 1
         if not quadratic:
