@@ -39,7 +39,7 @@ from .weights import n_basis, weight_slopes
 MAX_AMPLIFICATION = 26.0
 #: a quadratic fit at a free-surface fluid point that amplifies more than this is not well posed:
 #: the linear fit is tried.  A flat lattice surface has 13; the disordered surface of the runs
-#: has 99 % below 25 (2D) and 35 (3D), and a thin tail of fits on neighbours nearly in a plane
+#: has 99 % below 23 (2D) and 35 (3D), and a thin tail of fits on neighbours nearly in a plane
 #: (0.04 % above 100 in 3D) that reach 5,000 and gave one-step kicks of 7-29 m/s beside impact
 #: pressure.  At 200 a fit of 175 still kicked (docs/method.md §2.5)
 MAX_AMPLIFICATION_QUADRATIC = 100.0
