@@ -31,7 +31,7 @@ MG_COARSEST = 64             # cells of the coarsest grid, solved by a dense LU
 # -- slots of the per-step diagnostics field (Fields.diag) ------------------------------------------
 (D_UMAX, D_SURFACE, D_FALLBACK, D_BALLISTIC, D_PENETRATION, D_NSUM, D_NINTERIOR, D_DRY, D_NAN,
  D_NAN_AT, D_SHIFT_MAX, D_MIN_GAP, D_FAST, D_FAST_AT, D_FAST_SPEED, D_UMAX_HELD,
- D_FREE_RATE, D_FALLBACK_INTERIOR) = range(18)
+ D_FREE_RATE, D_FALLBACK_INTERIOR, D_ILL_POSED_LEFT) = range(19)
 N_DIAG = 32
 
 # -- limits --------------------------------------------------------------------------------------

@@ -171,3 +171,29 @@ def test_a_well_posed_cloud_is_left_alone(cloud):
     set_rows(c, 5, bad=set())
     assert pc.ill_posed_partners() == 0 and pc.merge_ill_posed() == 0
     assert (by_id(c, 5)["kind"] == FLUID).all()
+
+
+def test_the_repair_checks_the_cloud_its_last_merge_made():
+    """A merge can leave a neighbour's row ill posed, or turn a surface point into an interior
+    one with such a row (the 3D barrier case at 0.854 s: 189 kPa in one step from such a row).
+    So every rebuild is checked, the last one too: two merge passes, three checks, and what the
+    last finds is left marked for the pressure rows, not merged."""
+    from types import SimpleNamespace
+    from taichi_fpm.solver.step import ILL_POSED_PASSES, TimeStep
+    calls = []
+    found = iter([4, 4, 1, 0])
+
+    def check():
+        calls.append("check")
+        return next(found)
+
+    def merge():
+        calls.append("merge")
+        return 2
+    cloud = SimpleNamespace(ill_posed_partners=check, merge_ill_posed=merge)
+    st = TimeStep(SimpleNamespace(cloud=cloud), None, None, None, log=None)
+    st.find_neighbours = lambda: calls.append("rebuild")
+    st.detect_surface = st.build_stencils = lambda: None
+    assert ILL_POSED_PASSES == 2
+    assert st.repair_ill_posed() == (4, 4)
+    assert calls == ["check", "merge", "rebuild", "check", "merge", "rebuild", "check"]

@@ -8,7 +8,7 @@ solver.
 import numpy as np
 import pytest
 
-from taichi_fpm.constants import FLUID, STENCIL_QUADRATIC
+from taichi_fpm.constants import FLUID, ROW_EXTRAPOLATED, STENCIL_QUADRATIC
 from taichi_fpm.scene import load_scene
 from taichi_fpm.solver.simulation import Simulation, SimulationError
 
@@ -162,3 +162,41 @@ def test_shifting_taylor_fix_sees_free_slip_walls(slip):
         assert change < 1e-9, change
     else:        # u jumps from 1 to 0 over about dx: a gradient of order 1 / dx
         assert change > 1.0, change
+
+
+def test_a_row_left_ill_posed_takes_its_neighbours_pressure_hydrostatically():
+    """An interior point whose Laplacian row is still ill posed after the repair's merges
+    (``Fields.partner`` >= 0 after the last check) gets the extrapolated row from its fluid
+    neighbours.  That row is exact for hydrostatics: the tank (dx 2 cm) stays at rest, and the
+    point's pressure is rho g (h_s - y) like every other's, where a p = 0 row would leave a
+    hole of 2.4 kPa and set the water moving."""
+    sc = load_scene("scenes/hydrostatic_tank.yaml", ["discretisation.dx=0.02"])
+    sim = Simulation(sc, log=lambda *a: None)
+    f, st = sim.f, sim.stepper
+    s0 = sim.state()
+    fl0 = s0["kind"] == FLUID
+    level0 = s0["x"][fl0, 1].max()
+    deep = s0["id"][fl0][np.argmin(np.abs(s0["x"][fl0] - [0.2, 0.05]).sum(1))]
+    repair = st.repair_ill_posed
+
+    def repair_and_mark():
+        found = repair()
+        n = f.n[None]
+        partner = np.full(f.capacity, -1, np.int32)
+        partner[np.flatnonzero(f.state.id.to_numpy()[:n] == deep)] = 0
+        f.partner.from_numpy(partner)
+        return found
+    st.repair_ill_posed = repair_and_mark
+    infos = [sim.step() for _ in range(60)]
+    n = f.n[None]
+    i = int(np.flatnonzero(f.state.id.to_numpy()[:n] == deep)[0])
+    assert f.row.to_numpy()[i] == ROW_EXTRAPOLATED
+    assert all(info.ill_posed_left == 1 for info in infos)
+    assert max(info.umax for info in infos) < 1e-4 * np.sqrt(G * level0)
+    s = sim.state()
+    fl = s["kind"] == FLUID
+    err = s["p"][fl] - RHO * G * (level0 - s["x"][fl, 1])
+    at = np.flatnonzero(s["id"][fl] == deep)[0]
+    # the same bound as the tank above (the PPE tolerance sets the floor, ~1e-6)
+    assert abs(err[at]) < 1e-4 * RHO * G * level0, err[at]
+    assert np.sqrt(np.mean(err ** 2)) < 1e-4 * RHO * G * level0

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 import taichi as ti
 
 from ..constants import (D_BALLISTIC, D_DRY, D_FALLBACK, D_FALLBACK_INTERIOR,
-                         D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_MIN_GAP, D_NAN,
-                         D_NINTERIOR, D_NSUM, D_PENETRATION, D_SHIFT_MAX, D_SURFACE, D_UMAX,
-                         D_UMAX_HELD, FLUID, MODES)
+                         D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_ILL_POSED_LEFT,
+                         D_MIN_GAP, D_NAN, D_NINTERIOR, D_NSUM, D_PENETRATION, D_SHIFT_MAX,
+                         D_SURFACE, D_UMAX, D_UMAX_HELD, FLUID, MODES)
 from .params import Parameters
 from .ppe import SolveResult
 from .pool import KernelSet
@@ -54,6 +54,7 @@ class StepInfo:
     fallback_interior: int = 0   # of the fallback, those not on the free surface (p = 0 there)
     merged: int = 0        # fluid points merged into a neighbour in this step
     ill_posed: int = 0     # interior rows found not well posed (then merged away)
+    ill_posed_left: int = 0  # rows still not well posed after the merges (ROW_EXTRAPOLATED)
     min_gap: float = 0.0   # smallest distance between two fluid points at the stencils, m
     min_gap_dx: float = 0.0  # the same in dx
     fast: int = 0          # fluid faster than solver.max_speed, removed in this step
@@ -71,6 +72,7 @@ class StepInfo:
                 "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
                 "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
                 "merged": self.merged, "ill_posed": self.ill_posed,
+                "ill_posed_left": self.ill_posed_left,
                 "min_gap_dx": self.min_gap_dx, "retries": self.retries,
                 "escaped": self.escaped,
                 "too_fast": self.fast}
@@ -121,13 +123,16 @@ class TimeStep:
     def repair_ill_posed(self) -> tuple:
         """Interior points whose Laplacian row is not well posed are merged into their nearest
         fluid neighbour, and the lists, surface and stencils are built again (docs/method.md
-        §1.12); at most twice.  Returns (ill-posed rows found first, points merged)."""
+        §1.12); at most ILL_POSED_PASSES times, each rebuild checked again: a merge can make
+        a neighbour's row ill posed, or turn a surface point into an interior one with such a
+        row.  What the last check still finds is marked (``Fields.partner`` >= 0) for the
+        pressure rows.  Returns (ill-posed rows found first, points merged)."""
         found, merged = 0, 0
-        for attempt in range(ILL_POSED_PASSES):
+        for attempt in range(ILL_POSED_PASSES + 1):
             n = self.k.cloud.ill_posed_partners()
             if attempt == 0:
                 found = n
-            if n == 0:
+            if n == 0 or attempt == ILL_POSED_PASSES:
                 break
             m = self.k.cloud.merge_ill_posed()
             if m == 0:
@@ -200,7 +205,8 @@ class TimeStep:
                         nan=int(diag[D_NAN]),
                         merged=self.merged, ill_posed=self.ill_posed,
                         min_gap=float(diag[D_MIN_GAP]),
-                        fallback_interior=int(diag[D_FALLBACK_INTERIOR]))
+                        fallback_interior=int(diag[D_FALLBACK_INTERIOR]),
+                        ill_posed_left=int(diag[D_ILL_POSED_LEFT]))
         info.min_gap_dx = info.min_gap / self.p.dx
         info.umax_held, info.free_rate = float(diag[D_UMAX_HELD]), float(diag[D_FREE_RATE])
         if self.p.speed_limit > 0 and diag[D_FAST]:

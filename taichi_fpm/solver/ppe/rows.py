@@ -8,6 +8,9 @@ Each particle is one row, by its type (``Fields.row``):
                  2012: the wall takes the fluid's pressure extrapolated with grad p = rho (f - a);
                  exact for hydrostatics, and no odd-even mode along the wall)
   ROW_DIRICHLET  free-surface fluid, and fluid without a quadratic fit: p_i = 0
+  interior fluid whose Laplacian row is still not well posed after the repair (§1.12) takes
+  the ROW_EXTRAPOLATED row from its fluid neighbours, with gravity alone: its own row would
+  set p_i from a diagonal a few per cent of its neighbours' coefficients
   ROW_NONE       dummy, dry wall, escaped:                           p_i = 0
 After assembly every row and its right side are divided by the row's diagonal (Jacobi
 scaling): Neumann rows scale like 1/h and Laplacian rows like 1/h^2, so unscaled the system
@@ -15,7 +18,8 @@ is badly conditioned.  Then each row keeps only its non-zero coefficients (``_co
 """
 import taichi as ti
 
-from ...constants import (D_BALLISTIC, D_DRY, D_FALLBACK, D_FALLBACK_INTERIOR, D_NINTERIOR, D_NSUM, D_SURFACE, FLUID,
+from ...constants import (D_BALLISTIC, D_DRY, D_FALLBACK, D_FALLBACK_INTERIOR, D_ILL_POSED_LEFT, D_NINTERIOR,
+                          D_NSUM, D_SURFACE, FLUID,
                           ROW_DIRICHLET, ROW_EXTRAPOLATED, ROW_INTERIOR, ROW_NEUMANN, ROW_NONE,
                           STENCIL_NONE, STENCIL_QUADRATIC, WALL)
 from ..fields import Fields
@@ -37,7 +41,7 @@ class PressureRows:
         f, rho = self.f.prm[None].g, self.f.prm[None].rho
         extrapolate = self.f.prm[None].extrapolate
         for c in ti.static([D_SURFACE, D_FALLBACK, D_FALLBACK_INTERIOR, D_BALLISTIC, D_DRY,
-                            D_NSUM, D_NINTERIOR]):
+                            D_NSUM, D_NINTERIOR, D_ILL_POSED_LEFT]):
             self.f.diag[c] = 0.0
         for i in range(self.f.n[None]):
             kind = self.f.state[i].kind
@@ -55,6 +59,10 @@ class PressureRows:
                     row = ROW_DIRICHLET            # p = 0 on the free surface (§2.5)
                     if self.f.surface[i]:
                         self.f.diag[D_SURFACE] += 1.0
+                elif self.f.partner[i] >= 0:       # still ill posed after the repair
+                    row = ROW_EXTRAPOLATED
+                    rhs = self._extrapolated_rhs(i, f)
+                    self.f.diag[D_ILL_POSED_LEFT] += 1.0
                 else:
                     row = ROW_INTERIOR
                     div = 0.0
@@ -68,16 +76,8 @@ class PressureRows:
             elif kind == WALL:
                 if self.f.active[i] and extrapolate:
                     row = ROW_EXTRAPOLATED
-                    acc = f - acceleration_at(self.f, self.f.state[i].body, self.f.state[i].x)
-                    ws = 0.0
-                    for k in range(self.f.nnbr[i]):
-                        j = self.f.nbr[i, k]
-                        if self.f.state[j].kind == FLUID:
-                            w = pair_weight(self.f, i, j)
-                            rhs += w * rho * acc.dot(self.f.state[i].x - self.f.state[j].x)
-                            ws += w
-                    if ws > 0.0:
-                        rhs /= ws
+                    rhs = self._extrapolated_rhs(
+                        i, f - acceleration_at(self.f, self.f.state[i].body, self.f.state[i].x))
                 elif self.f.active[i] and self.f.stencil[i] != STENCIL_NONE:
                     row = ROW_NEUMANN
                     rhs = rho * self.f.state[i].normal.dot(
@@ -91,6 +91,22 @@ class PressureRows:
                 p0 = 0.0
             self.f.sol[i] = p0
 
+    @ti.func
+    def _extrapolated_rhs(self, i, acc):
+        """The right side of p_i - sum_f w_if p_f / sum w = ...: the fluid neighbours' pressure
+        carried to x_i by grad p = rho acc."""
+        rho = self.f.prm[None].rho
+        rhs, ws = 0.0, 0.0
+        for k in range(1, self.f.nnbr[i]):         # k = 0 is i itself
+            j = self.f.nbr[i, k]
+            if self.f.state[j].kind == FLUID:
+                w = pair_weight(self.f, i, j)
+                rhs += w * rho * acc.dot(self.f.state[i].x - self.f.state[j].x)
+                ws += w
+        if ws > 0.0:
+            rhs /= ws
+        return rhs
+
     @ti.kernel
     def assemble(self):
         """c_row from the stencils by row type, then scale rows and rhs by the diagonal (a row
@@ -102,7 +118,7 @@ class PressureRows:
             big = 0.0
             ws = 0.0
             if kind == ROW_EXTRAPOLATED:
-                for k in range(self.f.nnbr[i]):
+                for k in range(1, self.f.nnbr[i]):     # k = 0 is i itself (fluid or not)
                     j = self.f.nbr[i, k]
                     if self.f.state[j].kind == FLUID:
                         ws += pair_weight(self.f, i, j)
