@@ -376,3 +376,26 @@ def test_validate_wall_pressure_on_the_experiment_itself(tmp_path, capsys):
     validate(s, pr, tmp_path)
     line = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("3 ")][0]
     assert "1/0" in line and "yes" in line and "5.000" in line
+
+
+def test_validate_reports_the_point_cloud_from_the_steps(tmp_path, capsys):
+    """With a steps.jsonl beside the probes, validate says how many steps had fallbacks and
+    penetration corrections, how many rows were left ill posed, and where the fastest fluid
+    was; a step file of an older run (no ``ill_posed_left``) reads as none left."""
+    import json
+    from pathlib import Path
+    from taichi_fpm.cases.validate import validate
+    from taichi_fpm.scene import load_scene
+    s = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lobovsky_2014.yaml")
+    t = np.arange(0.0, 1.05, 0.001)
+    pr = {"t": t, **{f"p_{k}": np.zeros_like(t) for k in range(3)}}
+    steps = [dict(step=1, t=0.001, umax=0.5, fallback=0, penetration=1, ill_posed_left=0),
+             dict(step=2, t=0.002, umax=3.25, fallback=4, penetration=0, ill_posed_left=2),
+             dict(step=3, t=0.003, umax=1.0, fallback=2, penetration=0)]
+    (tmp_path / "steps.jsonl").write_text("".join(json.dumps(r) + "\n" for r in steps))
+    validate(s, pr, tmp_path)
+    text = capsys.readouterr().out
+    assert "3 steps: 66.7 % with a fallback stencil, 33.3 % with a penetration correction" in text
+    assert "mean fallbacks per step 2.00" in text
+    assert "after the merges (extrapolated, docs/method.md §1.12): 1 steps, 2 rows in all" in text
+    assert "fastest fluid 3.25 m/s at t = 0.0020 s (step 2)" in text

@@ -52,6 +52,7 @@ def _validate_dam_break(scene, pr, out, warn):
     print("\nresidual column height against Martin & Moyce (1952), tau = t sqrt(g/L), H = h/2L")
     print(he.format())
     _print_slosh(scene, pr)
+    _print_steps(out)
     png = out / "validation.png"
     try:
         plot_dam_break(pr["t"], pr["front"], pr["residual_height"], L, g, path=png,
@@ -117,17 +118,30 @@ def _validate_sloshing(scene, pr, out):
             sel = (t_all >= k * period) & (t_all < (k + 1) * period) & np.isfinite(p_all)
             print(f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s   "
                   f"99th percentile {np.percentile(p_all[sel], 99):8.1f} Pa")
+    _print_steps(out)
+
+
+def _print_steps(out):
+    """What the run's steps.jsonl says of the point cloud: fallback fits, penetration
+    corrections, rows left ill posed, and the fastest fluid."""
     try:
         steps = [json.loads(s) for s in (out / "steps.jsonl").read_text().splitlines()]
     except OSError:
         return
     n = len(steps)
-    if n:
-        fb = sum(s["fallback"] > 0 for s in steps) / n
-        pen = sum(s["penetration"] > 0 for s in steps) / n
-        print(f"\n{n} steps: {100 * fb:.1f} % with a fallback stencil, {100 * pen:.1f} % with a "
-              f"penetration correction; mean fallbacks per step "
-              f"{np.mean([s['fallback'] for s in steps]):.2f}")
+    if not n:
+        return
+    fb = sum(s["fallback"] > 0 for s in steps) / n
+    pen = sum(s["penetration"] > 0 for s in steps) / n
+    print(f"\n{n} steps: {100 * fb:.1f} % with a fallback stencil, {100 * pen:.1f} % with a "
+          f"penetration correction; mean fallbacks per step "
+          f"{np.mean([s['fallback'] for s in steps]):.2f}")
+    left = [s.get("ill_posed_left", 0) for s in steps]      # absent before 45dab8a
+    print(f"interior rows still ill posed after the merges (extrapolated, docs/method.md "
+          f"§1.12): {sum(v > 0 for v in left)} steps, {sum(left)} rows in all")
+    k = int(np.argmax([s["umax"] for s in steps]))
+    print(f"fastest fluid {steps[k]['umax']:.2f} m/s at t = {steps[k]['t']:.4f} s (step "
+          f"{steps[k]['step']})")
 
 
 def _validate_free_sloshing(scene, pr):
@@ -199,6 +213,7 @@ def _validate_wall_pressure(scene, pr, out, warn):
         sensors.append((s, z, p))
     for k in set(range(len(scene.output.pressure_points))) - set(probes):
         warn(f"p_{k} at {scene.output.pressure_points[k]} is at no sensor: not compared")
+    _print_steps(out)
     dts = float(np.median(np.diff(ts))) if ts.size > 1 else float("nan")
     print(f"\nhow spiky the simulated p* is from its arrival on (a sample every dt* = "
           f"{dts:.4f}): dp* between samples; a spike is one sample above both neighbours and 3x "
