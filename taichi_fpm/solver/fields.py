@@ -157,7 +157,9 @@ class Fields:
         # particle by and changes its velocity by, before it is applied
         self.dr = ti.Vector.field(dim, float, shape=capacity)
         self.dv = ti.Vector.field(dim, float, shape=capacity)
-        self.partner = ti.field(ti.i32, shape=capacity)  # nearest fluid point closer than merge
+        # the nearest fluid point closer than the merge distance, or of an ill-posed row; after
+        # the repair (step.py) partner >= 0 marks a row still ill posed
+        self.partner = ti.field(ti.i32, shape=capacity)
         self.count = ti.field(ti.i32, shape=())   # what a point-cloud kernel counts and returns
         self.diag = ti.field(float, shape=N_DIAG)                    # per-step diagnostics
 
