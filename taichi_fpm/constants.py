@@ -21,6 +21,13 @@ GAUSS_ALPHA = 6.25                                       # w = exp(-GAUSS_ALPHA 
 # -- pressure-equation row types (docs/method.md §1.6) ---------------------------------------------
 ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN, ROW_EXTRAPOLATED = 0, 1, 2, 3, 4
 
+# -- what a rebuild after merges redoes (Fields.redo bits) and what it changed (Fields.changed) ----
+# Only the particles whose inputs a merge changed are rebuilt (neighbours.CellList.refresh,
+# surface.SurfaceDetector.detect_near_merges, stencils.Stencils.build): the same bits as a
+# full rebuild, at a fraction of its cost.
+REDO_LIST, REDO_SUMS, REDO_STENCIL, REDO_WAS_SURFACE = 1, 2, 4, 8
+CHANGED_ACTIVE, CHANGED_NSUM = 1, 2
+
 # -- parallel scans and sums -----------------------------------------------------------------------
 SCAN_BLOCK = 1024            # cells per block of the cell list's parallel scan
 

@@ -192,8 +192,115 @@ def test_the_repair_checks_the_cloud_its_last_merge_made():
         return 2
     cloud = SimpleNamespace(ill_posed_partners=check, merge_ill_posed=merge)
     st = TimeStep(SimpleNamespace(cloud=cloud), None, None, None, log=None)
-    st.find_neighbours = lambda: calls.append("rebuild")
-    st.detect_surface = st.build_stencils = lambda: None
+    st.rebuild_after_merges = lambda: calls.append("rebuild")
     assert ILL_POSED_PASSES == 2
     assert st.repair_ill_posed() == (4, 4)
     assert calls == ["check", "merge", "rebuild", "check", "merge", "rebuild", "check"]
+
+
+REBUILT = ("nnbr", "nbr", "w_nbr", "surface", "active", "nsum", "grad_n", "moment",
+           "moment_fluid", "stencil", "n_usable", "c_grad", "c_lap", "mls_L", "mls_g0", "mls_H",
+           "mls_m")
+
+
+def _rebuilt(f, n):
+    """What the lists, the surface test and the stencils leave, per particle; the
+    per-neighbour arrays within each list (the slots beyond it are never read)."""
+    nn = f.nnbr.to_numpy()[:n]
+    inside = np.arange(f.max_neighbours)[None, :] < nn[:, None]
+    out = {}
+    for name in REBUILT:
+        a = getattr(f, name).to_numpy()[:n]
+        if a.ndim >= 2 and a.shape[1] == f.max_neighbours:
+            a = np.where(inside if a.ndim == 2 else inside[..., None], a, 0)
+        out[name] = a
+    return out
+
+
+def test_a_rebuild_after_merges_is_the_full_rebuild_bit_for_bit():
+    """After a merge only the lists, surface flags and stencils whose inputs it changed are
+    built again (CellList.refresh, SurfaceDetector.detect_near_merges, Stencils.build local):
+    every field must equal a full rebuild's, bit for bit.  A coarse dam break with its front on
+    the floor; each trial merges the three fluid points nearest to a wet wall point into their
+    nearest fluid neighbours, walls taken by how little fluid keeps them wet, until one turns
+    dry (then its change reaches the kernel sums and stencils beyond the merged points' lists)."""
+    from taichi_fpm.constants import MODES, REDO_LIST, REDO_STENCIL
+    from taichi_fpm.scene import load_scene
+    from taichi_fpm.solver.fields import load_state, read_state
+    from taichi_fpm.solver.simulation import Simulation
+    sim = Simulation(load_scene("scenes/dam_break_2d.yaml", ["discretisation.dx=0.0146"]),
+                     log=lambda *a: None)
+    for _ in range(300):
+        sim.step()
+    f, k, P = sim.f, sim.kernels, sim.params
+    full = P.mode == MODES["full"]
+
+    def build():
+        k.cells.update(P.h0)
+        k.surface.detect(P.cones)
+        k.stencils.build(full)
+    build()
+    st0, n = read_state(f), f.n[None]
+    kind, nbr, nn = f.state.kind.to_numpy()[:n], f.nbr.to_numpy()[:n], f.nnbr.to_numpy()[:n]
+    w, active = f.w_nbr.to_numpy()[:n], f.active.to_numpy()[:n]
+    margin = {}
+    for i in np.flatnonzero((kind == WALL) & (active == 1)):
+        js, ws = nbr[i, :nn[i]], w[i, :nn[i]]
+        sf = ws[(kind[js] == FLUID) & (js != i)].sum()
+        margin[i] = sf - 0.5 * (P.n0 - (ws.sum() - sf))
+    lo, size = f.grid_lo.to_numpy(), f.cell_size[None]
+    trials, flipped = 0, False
+    for wall in sorted(margin, key=margin.get)[:12]:
+        load_state(f, st0["x"], st0["kind"], normal=st0["normal"], v=st0["v"], p=st0["p"],
+                   ids=st0["id"], anchor=st0["anchor"], body=st0["body"])
+        build()
+        x = f.state.x.to_numpy()[:n]
+        partner = np.full(f.capacity, -1, np.int32)
+        near = [j for j in nbr[wall, 1:nn[wall]] if kind[j] == FLUID]
+        for i in sorted(near, key=lambda j: np.sum((x[j] - x[wall]) ** 2))[:3]:
+            free = [j for j in nbr[i, 1:nn[i]] if kind[j] == FLUID and partner[j] < 0
+                    and j not in partner and partner[i] < 0]
+            if free:
+                j = min(free, key=lambda j: np.sum((x[j] - x[i]) ** 2))
+                if (np.floor((x[i] + x[j] - 2 * lo) / (2 * size))
+                        == np.floor((x[j] - lo) / size)).all():     # stays in its cell
+                    partner[i] = j
+        f.partner.from_numpy(partner)
+        assert k.cloud.merge_ill_posed() >= 1
+        assert k.cells.refresh(P.h0)
+        k.surface.detect_near_merges(P.cones)
+        k.stencils.build(full, local=True)
+        redo = f.redo.to_numpy()[:n]
+        assert 0 < (redo & REDO_LIST > 0).sum() < n / 4          # local: a few cells' worth
+        flipped |= bool(f.active_changed[None])
+        local, ids = _rebuilt(f, n), f.state.id.to_numpy()[:n].copy()
+        assert (redo & REDO_STENCIL > 0).sum() >= (redo & REDO_LIST > 0).sum()
+        build()
+        assert np.array_equal(ids, f.state.id.to_numpy()[:n])    # a full update: the same order
+        again = _rebuilt(f, n)
+        for name in REBUILT:
+            assert np.array_equal(local[name], again[name]), name
+        trials += 1
+        if flipped:
+            break
+    assert flipped, f"no wall turned dry in {trials} trials"
+
+
+def test_a_merge_that_moves_a_point_out_of_its_cell_rebuilds_everything(cloud):
+    """A survivor whose midpoint lies in another cell changes the cell order: the refresh is
+    then a full update (reordered), and the lists are right at the new positions."""
+    c, pc = cloud
+    size, lo = c.f.cell_size[None], c.f.grid_lo.to_numpy()
+    b = lo[0] + size * np.ceil((0.5 - lo[0]) / size)        # a cell boundary near x = 0.5
+    put(c, [[b - 0.1 * DX, 0.5], [b + 0.3 * DX, 0.5], [b + 0.35 * DX + H0, 0.5]])
+    pc.nearest_partners()
+    assert pc.merge_pairs() == 1            # into the left one: its midpoint is across b
+    assert c.f.cell_moved[None] == 1
+    assert not c.cl.refresh(H0)
+    assert c.f.cell_moved[None] == 0 and c.cl.order_is_sorted()
+    s = by_id(c, 3)
+    assert np.allclose(s["x"][0], [b + 0.1 * DX, 0.5], atol=1e-15)
+    n = c.f.n[None]
+    nn, ids = c.f.nnbr.to_numpy()[:n], c.f.state.id.to_numpy()[:n]
+    # the survivor and the far point are 0.25 dx + H0 apart: outside each other's support
+    assert nn[ids == 0][0] == 1 and nn[ids == 2][0] == 1 and nn[ids == 1][0] == 0

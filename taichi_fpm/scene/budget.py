@@ -59,11 +59,12 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     ======================  ===========================  ================================
     state sorted backup     3 x ((3d + 1) F + 4 I)       3 x (56 + 16) = 216
       (Particle: x v normal p, kind id anchor body)
-    index_of nnbr active    12 I                         48
+    index_of nnbr active    14 I                         56
     stencil n_usable row
     surface partner ncol;
-    cell_id perm
-    (neighbours.py) mg_cell
+    cell_id perm redo
+    changed (neighbours.py)
+    mg_cell
     mg_cv                   d I                          8
     nbr c_col               2 K I                        432
     c_pre (f32 always)      K x 4                        216
@@ -78,23 +79,23 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
       v_slip nsum
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 3784 bytes; 3D f64 at ratio 3 (K = 189): 13168 bytes.  Plus, per
+    2D f64 at ratio 3: 3792 bytes; 3D f64 at ratio 3 (K = 189): 13176 bytes.  Plus, per
     particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`
     (and their lanes' sums, 32 sqrt(capacity / 64) bytes in all: left out).
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
-    return (3 * struct + 12 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F
+    return (3 * struct + 14 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F
             + (nb * nb + 2 * nb + d * nb) * F + 13 * F + (7 * d + 1) * F)
 
 
 def bytes_per_cell(dim: int, precision: str = "f64") -> int:
-    """Bytes per cell of the grid: the cell list's count, start and cursor (3 I), and the
+    """Bytes per cell of the grid: the cell list's count, start, cursor and merge marks (4 I), and the
     multigrid's levels (at most twice the cells of the grid: a 3^d stencil, right side, two
     unknowns and an inverse diagonal per cell, and its place in the list of active cells)."""
     F = 8 if precision == "f64" else 4
-    return 3 * 4 + 2 * ((3 ** dim + 4) * F + 4)
+    return 4 * 4 + 2 * ((3 ** dim + 4) * F + 4)
 
 
 def estimate_memory(s: Scene, particles: int | None = None) -> int:

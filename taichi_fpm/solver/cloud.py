@@ -9,6 +9,7 @@ from ..constants import (D_FAST, D_FAST_AT, D_FAST_SPEED, D_FREE_RATE, D_MIN_GAP
                          D_SHIFT_MAX, D_UMAX, D_UMAX_HELD, DUMMY, ESCAPED, FLUID, MERGED,
                          STENCIL_NONE, STENCIL_QUADRATIC, WALL)
 from .fields import Fields
+from .neighbours import cell_index
 from .stencils import ballistic
 from .walls import guarded, set_slip_velocities, velocity_for_derivatives, wall_distance
 from .weights import pair_weight
@@ -59,7 +60,7 @@ class PointCloud:
             if m == 0:
                 break
             merged += m
-            cells.update(radius)      # the survivors moved; the merged left the lists
+            cells.refresh(radius)     # the survivors moved; the merged left the lists
         return merged
 
     @ti.kernel
@@ -95,10 +96,21 @@ class PointCloud:
     def merge_into(self, keep, gone, guard):
         """Point ``gone`` merges into ``keep``: the midpoint (put back to the guard if a
         corner's midpoint is inside it), the mean velocity and pressure; ``gone`` becomes
-        MERGED, out of the flow."""
+        MERGED, out of the flow.  The cells of both are marked for ``CellList.refresh``."""
+        before = cell_index(self.f, self.f.state[keep].x)
         x = 0.5 * (self.f.state[keep].x + self.f.state[gone].x)
         v = 0.5 * (self.f.state[keep].v + self.f.state[gone].v)
         x, v, hit = guarded(self.f, x, v, guard)
+        after = cell_index(self.f, x)
+        if after != before or after < 0:
+            self.f.cell_moved[None] = 1
+        else:
+            self.f.touched[after] = 1
+        there = cell_index(self.f, self.f.state[gone].x)
+        if there < 0:
+            self.f.cell_moved[None] = 1
+        else:
+            self.f.touched[there] = 1
         self.f.state[keep].x = x
         self.f.state[keep].v = v
         self.f.state[keep].p = 0.5 * (self.f.state[keep].p + self.f.state[gone].p)

@@ -72,6 +72,15 @@ class Fields:
         self.cell_cursor = ti.field(ti.i32, shape=max_cells)
         self.scan_block = ti.field(ti.i32, shape=max_cells // SCAN_BLOCK + 1)
         self.cell_id = ti.field(ti.i32, shape=capacity)
+        # since the last update: the cells of points a merge changed, and whether a merge moved
+        # a point out of its cell (then the lists need a full update, with a new order)
+        self.touched = ti.field(ti.i32, shape=max_cells)
+        self.cell_moved = ti.field(ti.i32, shape=())
+        # a rebuild after merges: what each particle redoes (REDO_* bits), which of its
+        # outputs changed (CHANGED_* bits), and whether any particle's ``active`` changed
+        self.redo = ti.field(ti.i32, shape=capacity)
+        self.changed = ti.field(ti.i32, shape=capacity)
+        self.active_changed = ti.field(ti.i32, shape=())
         self.perm = ti.field(ti.i32, shape=capacity)
         self.escaped = ti.field(ti.i32, shape=())      # fluid that left the grid this update
         self.escaped_at = ti.field(ti.i32, shape=())   # one of them (id)

@@ -9,6 +9,9 @@ Steps (all kernels; one host read at the end for the error flags):
   4. physical reorder of the particle struct into cell order (neighbours become near in memory);
   5. neighbour lists (slot 0 = the particle itself) of every non-dummy particle, all particles
      within the support radius, with a fixed capacity: overflow is an error, never a truncation.
+
+After merges (``refresh``) only the lists next to the merged points are built again, where no
+point left its cell: the same lists as a full update's.
 """
 
 
@@ -17,13 +20,46 @@ import math
 import numpy as np
 import taichi as ti
 
-from ..constants import DUMMY, ESCAPED, FLUID, SCAN_BLOCK
+from ..constants import DUMMY, ESCAPED, FLUID, REDO_LIST, SCAN_BLOCK
 from .fields import Fields
 from .weights import weight_value
 
 
 class NeighbourError(RuntimeError):
     pass
+
+
+@ti.func
+def cell_of(f: ti.template(), x):
+    """The cell coordinates of position x (possibly outside the grid)."""
+    return ti.cast(ti.floor((x - f.grid_lo[None]) / f.cell_size[None]), ti.i32)
+
+
+@ti.func
+def inside(f: ti.template(), c) -> ti.i32:
+    ok = 1
+    for a in ti.static(range(f.dim)):
+        if c[a] < 0 or c[a] >= f.grid_n[None][a]:
+            ok = 0
+    return ok
+
+
+@ti.func
+def linear(f: ti.template(), c) -> ti.i32:
+    idx = c[f.dim - 1]
+    for a in ti.static(range(f.dim - 2, -1, -1)):
+        idx = idx * f.grid_n[None][a] + c[a]
+    return idx
+
+
+@ti.func
+def cell_index(f: ti.template(), x) -> ti.i32:
+    """The linear index of x's cell, -1 outside the grid."""
+    c = cell_of(f, x)
+    lin = -1
+    if inside(f, c):
+        lin = linear(f, c)
+    return lin
 
 
 @ti.data_oriented
@@ -49,29 +85,23 @@ class CellList:
 
     @ti.func
     def cell_of(self, x):
-        c = ti.cast(ti.floor((x - self.f.grid_lo[None]) / self.f.cell_size[None]), ti.i32)
-        return c
+        return cell_of(self.f, x)
 
     @ti.func
     def inside(self, c) -> ti.i32:
-        ok = 1
-        for a in ti.static(range(self.dim)):
-            if c[a] < 0 or c[a] >= self.f.grid_n[None][a]:
-                ok = 0
-        return ok
+        return inside(self.f, c)
 
     @ti.func
     def linear(self, c) -> ti.i32:
-        idx = c[self.dim - 1]
-        for a in ti.static(range(self.dim - 2, -1, -1)):
-            idx = idx * self.f.grid_n[None][a] + c[a]
-        return idx
+        return linear(self.f, c)
 
     # -- counting sort ----------------------------------------------------------------------
     @ti.kernel
     def _count(self, ncells: ti.i32):
         for c in range(ncells):
             self.f.cell_count[c] = 0
+            self.f.touched[c] = 0
+        self.f.cell_moved[None] = 0
         self.f.escaped[None] = 0
         self.f.lost[None] = 0
         self.f.nonfinite[None] = 0
@@ -155,35 +185,66 @@ class CellList:
             self.f.index_of[self.f.sorted[s].id] = s
 
     # -- neighbour lists --------------------------------------------------------------------
+    @ti.func
+    def list_of(self, i, r2, cap: ti.template(), kind, h0):
+        """Particle i's list (slot 0 itself) and weights: every particle in the flow within
+        the support radius, cells in offset order, each cell's particles in cell order."""
+        cnt = 0
+        if self.f.state[i].kind != DUMMY and self.f.state[i].kind < ESCAPED:
+            xi = self.f.state[i].x
+            self.f.nbr[i, 0] = i
+            self.f.w_nbr[i, 0] = weight_value(kind, 0.0)
+            cnt = 1
+            ci = self.cell_of(xi)
+            for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):  # runtime loop: fast JIT
+                c = ci + off
+                if self.inside(c):
+                    lin = self.linear(c)
+                    for j in range(self.f.cell_start[lin], self.f.cell_start[lin + 1]):
+                        r = self.f.state[j].x - xi
+                        if j != i and self.f.state[j].kind < ESCAPED and r.norm_sqr() < r2:
+                            if cnt < cap:
+                                self.f.nbr[i, cnt] = j
+                                self.f.w_nbr[i, cnt] = weight_value(kind, r.norm() / h0)
+                            cnt += 1
+            if cnt > cap:
+                ti.atomic_max(self.f.overflow[None], cnt)
+                self.f.overflow_at[None] = i
+        self.f.nnbr[i] = ti.min(cnt, cap)
+
     @ti.kernel
     def _lists(self, radius: float):
         self.f.overflow[None] = 0
-        r2 = radius * radius
-        cap = ti.static(self.f.max_neighbours)
         kind, h0 = self.f.prm[None].weight, self.f.prm[None].h0
         for i in range(self.f.n[None]):
-            cnt = 0
-            if self.f.state[i].kind != DUMMY and self.f.state[i].kind < ESCAPED:
-                xi = self.f.state[i].x
-                self.f.nbr[i, 0] = i
-                self.f.w_nbr[i, 0] = weight_value(kind, 0.0)
-                cnt = 1
-                ci = self.cell_of(xi)
-                for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):  # runtime loop: fast JIT
-                    c = ci + off
-                    if self.inside(c):
-                        lin = self.linear(c)
-                        for j in range(self.f.cell_start[lin], self.f.cell_start[lin + 1]):
-                            r = self.f.state[j].x - xi
-                            if j != i and self.f.state[j].kind < ESCAPED and r.norm_sqr() < r2:
-                                if cnt < cap:
-                                    self.f.nbr[i, cnt] = j
-                                    self.f.w_nbr[i, cnt] = weight_value(kind, r.norm() / h0)
-                                cnt += 1
-                if cnt > cap:
-                    ti.atomic_max(self.f.overflow[None], cnt)
-                    self.f.overflow_at[None] = i
-            self.f.nnbr[i] = ti.min(cnt, cap)
+            self.list_of(i, radius * radius, self.f.max_neighbours, kind, h0)
+
+    @ti.kernel
+    def _lists_near_merges(self, radius: float, ncells: ti.i32):
+        """The lists of the particles in or next to a marked cell again (``redo`` = REDO_LIST
+        for them, 0 for the rest: every candidate of the others is as it was), then the
+        marks cleared.  Bit 1 of ``touched`` marks a cell, bit 2 the cells next to one."""
+        self.f.overflow[None] = 0
+        kind, h0 = self.f.prm[None].weight, self.f.prm[None].h0
+        for lin in range(ncells):
+            if self.f.touched[lin] & 1:
+                c = ti.Vector.zero(ti.i32, self.dim)
+                rest = lin
+                for a in ti.static(range(self.dim)):
+                    c[a] = rest % self.f.grid_n[None][a]
+                    rest = rest // self.f.grid_n[None][a]
+                for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
+                    if self.inside(c + off):
+                        ti.atomic_or(self.f.touched[self.linear(c + off)], 2)
+        for i in range(self.f.n[None]):
+            self.f.redo[i] = 0
+            c = self.cell_of(self.f.state[i].x)
+            if self.inside(c):
+                if self.f.touched[self.linear(c)] & 2:
+                    self.f.redo[i] = REDO_LIST
+                    self.list_of(i, radius * radius, self.f.max_neighbours, kind, h0)
+        for lin in range(ncells):
+            self.f.touched[lin] = 0
 
     @ti.kernel
     def reweigh(self):
@@ -211,7 +272,7 @@ class CellList:
             self._sort_cells(nc)
             self._reorder()     # counts and cell starts are unchanged by the reorder
         self._lists(radius)
-        escaped, lost, overflow = self.f.escaped[None], self.f.lost[None], self.f.overflow[None]
+        escaped, lost = self.f.escaped[None], self.f.lost[None]
         if self.f.nonfinite[None]:
             raise NeighbourError(f"{self.f.nonfinite[None]} particle(s) have a non-finite position "
                                  f"(e.g. particle id {self.f.lost_at[None]})")
@@ -219,13 +280,31 @@ class CellList:
             raise NeighbourError(f"{lost} wall or dummy particle(s) left the domain "
                                  f"{self.lo.round(6).tolist()}..{self.hi.round(6).tolist()} "
                                  f"(e.g. particle id {self.f.lost_at[None]})")
+        self._check_overflow()
+        return escaped
+
+    def refresh(self, radius: float) -> bool:
+        """The lists again after merges (``PointCloud.merge_into`` marks the cells of the
+        points it changes).  If no merge moved a point out of its cell, the cell order is
+        what a full update would sort, so only the lists of the particles next to a marked
+        cell are built: the same lists, bit for bit, as a full update's.  Then ``redo`` has
+        REDO_LIST on those particles and True is returned; otherwise a full update is made
+        (the particles reordered) and False is returned."""
+        if self.f.cell_moved[None]:
+            self.update(radius)
+            return False
+        self._lists_near_merges(radius, self.ncells)
+        self._check_overflow()
+        return True
+
+    def _check_overflow(self):
+        overflow = self.f.overflow[None]
         if overflow:
             i = self.f.overflow_at[None]
             raise NeighbourError(
                 f"particle id {self.f.state[i].id} at {np.round(self.f.state[i].x.to_numpy(), 6)} "
                 f"has {overflow} neighbours but the lists hold {self.f.max_neighbours}: raise "
                 f"discretisation.max_neighbours (particles are clustering)")
-        return escaped
 
     def order_is_sorted(self) -> bool:
         """Are the particles in cell order? (recomputes the cell ids; for tests)"""

@@ -25,7 +25,7 @@ than MAX_AMPLIFICATION_QUADRATIC is not well posed either: it falls back to the 
 """
 import taichi as ti
 
-from ..constants import DUMMY, FLUID, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, WALL
+from ..constants import DUMMY, FLUID, REDO_STENCIL, STENCIL_LINEAR, STENCIL_NONE, STENCIL_QUADRATIC, WALL
 from .fields import Fields
 from .weights import n_basis, weight_slopes
 
@@ -170,33 +170,41 @@ class Stencils:
         L, ok = self.cholesky(Sm)
         return L, ok, m
 
+    @ti.func
+    def wanted(self, i, local: ti.i32) -> ti.i32:
+        """Is i's stencil built?  Every one, or after merges (``local``) those marked."""
+        return not local or self.f.redo[i] & REDO_STENCIL
+
     @ti.kernel
-    def _factor(self):
+    def _factor(self, local: ti.i32):
         """Status, Cholesky factor of S, g0 = S^-1 e0, g_a = S^-1 b'_a, diffuse Laplacian."""
-        for c in ti.static(range(3)):
-            self.counts[c] = 0
         for i in range(self.f.n[None]):
-            status = STENCIL_NONE
-            self.f.n_usable[i] = 0
-            if self.f.active[i] and self.f.state[i].kind != DUMMY:
-                S, npts = self.moments(i)
-                self.f.n_usable[i] = npts
-                quadratic = ti.cast(npts >= self.f.prm[None].min_quadratic, ti.i32)
-                if self.f.state[i].kind == WALL and self.f.prm[None].wall_linear:
-                    quadratic = 0   # wall rows need first derivatives only
-                tries = 0
-                if npts >= self.dim + 1:
-                    tries = 1 + quadratic
-                for _ in range(tries):  # quadratic, then linear; a runtime loop keeps JIT short
-                    if status == STENCIL_NONE:
-                        L, ok, m = self.fit(S, quadratic)
-                        if ok:
-                            self.first_solves(i, L, m)
-                            if self.well_posed(i, quadratic):
-                                status = STENCIL_LINEAR - quadratic
-                        quadratic = 0
-                ti.atomic_add(self.counts[status], 1)
-            self.f.stencil[i] = status
+            if self.wanted(i, local):
+                self.factor(i)
+
+    @ti.func
+    def factor(self, i):
+        """The fit at i: its status, the factor of S and the first solves."""
+        status = STENCIL_NONE
+        self.f.n_usable[i] = 0
+        if self.f.active[i] and self.f.state[i].kind != DUMMY:
+            S, npts = self.moments(i)
+            self.f.n_usable[i] = npts
+            quadratic = ti.cast(npts >= self.f.prm[None].min_quadratic, ti.i32)
+            if self.f.state[i].kind == WALL and self.f.prm[None].wall_linear:
+                quadratic = 0   # wall rows need first derivatives only
+            tries = 0
+            if npts >= self.dim + 1:
+                tries = 1 + quadratic
+            for _ in range(tries):  # quadratic, then linear; a runtime loop keeps JIT short
+                if status == STENCIL_NONE:
+                    L, ok, m = self.fit(S, quadratic)
+                    if ok:
+                        self.first_solves(i, L, m)
+                        if self.well_posed(i, quadratic):
+                            status = STENCIL_LINEAR - quadratic
+                    quadratic = 0
+        self.f.stencil[i] = status
 
     @ti.func
     def well_posed(self, i, quadratic: ti.i32) -> ti.i32:
@@ -252,10 +260,10 @@ class Stencils:
         return self.f.stencil[i] != STENCIL_NONE
 
     @ti.kernel
-    def _full_correction(self):
+    def _full_correction(self, local: ti.i32):
         """Eqs. 22-25: H_a = g_a - S^-1 S'_a g0, m = S^-1 (b''_L - S''_L g0 - sum_a S'_a q_a)."""
         for i in range(self.f.n[None]):
-            if self.has_fit(i):
+            if self.wanted(i, local) and self.has_fit(i):
                 m = self.mask(self.f.stencil[i] == STENCIL_QUADRATIC)
                 L, g0 = self.f.mls_L[i], self.f.mls_g0[i]
                 V = ti.Matrix.zero(float, self.dim, self.nb)   # rows S'_a g0
@@ -279,41 +287,58 @@ class Stencils:
                 self.f.mls_m[i] = self.solve(L, (self.laplacian_functional(m) - u - t) * m)
 
     @ti.kernel
-    def _coefficients(self, full: ti.i32):
+    def _coefficients(self, full: ti.i32, local: ti.i32):
         """Per-neighbour coefficients (Eq. 26, and Eq. 27 traced for the Laplacian)."""
         for i in range(self.f.n[None]):
-            quadratic = self.f.stencil[i] == STENCIL_QUADRATIC
-            m = self.mask(quadratic)
-            H, g0, mL = self.f.mls_H[i], self.f.mls_g0[i], self.f.mls_m[i]
-            for k in range(self.f.nnbr[i]):
-                cg = ti.Vector.zero(float, self.dim)
-                cl = 0.0
-                if self.has_fit(i) and self.usable(i, self.f.nbr[i, k]):
-                    b, w, gw, lw = self.neighbour(i, k, m)
-                    hb = H @ b
-                    cg = w * hb
-                    cl = w * mL.dot(b)
-                    if full:
-                        bg = b.dot(g0)
-                        cg += gw * bg
-                        cl += 2.0 * gw.dot(hb) + lw * bg
-                    if not quadratic:
-                        cl = 0.0
-                self.f.c_grad[i, k] = cg
-                self.f.c_lap[i, k] = cl
+            if self.wanted(i, local):
+                self.coefficients(i, full)
 
-    def build(self, full: bool = None):
+    @ti.func
+    def coefficients(self, i, full: ti.i32):
+        """i's per-neighbour coefficients."""
+        quadratic = self.f.stencil[i] == STENCIL_QUADRATIC
+        m = self.mask(quadratic)
+        H, g0, mL = self.f.mls_H[i], self.f.mls_g0[i], self.f.mls_m[i]
+        for k in range(self.f.nnbr[i]):
+            cg = ti.Vector.zero(float, self.dim)
+            cl = 0.0
+            if self.has_fit(i) and self.usable(i, self.f.nbr[i, k]):
+                b, w, gw, lw = self.neighbour(i, k, m)
+                hb = H @ b
+                cg = w * hb
+                cl = w * mL.dot(b)
+                if full:
+                    bg = b.dot(g0)
+                    cg += gw * bg
+                    cl += 2.0 * gw.dot(hb) + lw * bg
+                if not quadratic:
+                    cl = 0.0
+            self.f.c_grad[i, k] = cg
+            self.f.c_lap[i, k] = cl
+
+    def build(self, full: bool = None, local: bool = False):
         """Build every stencil; ``full``: the MLS derivatives of Eqs. 22-27, else diffuse
-        (default: as the parameter struct's ``mode`` says, read from the device)."""
+        (default: as the parameter struct's ``mode`` says, read from the device).  ``local``:
+        only those marked REDO_STENCIL (``SurfaceDetector.detect_near_merges``); the rest are
+        kept, their inputs unchanged."""
         if full is None:
             full = self.f.prm.mode[None] == 1
-        self._factor()
+        self._factor(int(local))
         if full:
-            self._full_correction()
-        self._coefficients(int(full))
+            self._full_correction(int(local))
+        self._coefficients(int(full), int(local))
+
+    @ti.kernel
+    def _count(self):
+        for c in ti.static(range(3)):
+            self.counts[c] = 0
+        for i in range(self.f.n[None]):
+            if self.f.active[i] and self.f.state[i].kind != DUMMY:
+                ti.atomic_add(self.counts[self.f.stencil[i]], 1)
 
     def status_counts(self) -> dict:
-        """{quadratic, linear, none}: the stencil status over active particles (a host read)."""
+        """{quadratic, linear, none}: the stencil status over active particles."""
+        self._count()
         c = self.counts.to_numpy()
         return {"quadratic": int(c[0]), "linear": int(c[1]), "none": int(c[2])}
 

@@ -5,7 +5,8 @@ sub-steps in the paper's order:
   2. neighbour search at the new positions (the particles are reordered into cell order), and
      fluid points closer than the merge distance merged (docs/method.md §1.12);
   3. free surface (Eqs. 28-29) and wet/dry walls, then the MLS stencils; a point whose Poisson
-     row is not well posed is merged into its nearest neighbour and the three are rebuilt;
+     row is not well posed is merged into its nearest neighbour and the three are rebuilt
+     where the merge changed them;
   4. intermediate velocity (Eq. 4);
   5. pressure rows (Eq. 7, Eq. 9 at walls) and BiCGSTAB, warm-started from p^n;
   6. projection (Eq. 5), then the point-cloud guards and corrections.
@@ -138,10 +139,18 @@ class TimeStep:
             if m == 0:
                 break
             merged += m
-            self.find_neighbours()
+            self.rebuild_after_merges()
+        return found, merged
+
+    def rebuild_after_merges(self) -> None:
+        """Lists, surface and stencils again after merges: only where the merges changed
+        their inputs, unless a merged point left its cell (then all of them, reordered)."""
+        if self.k.cells.refresh(self.p.h0):
+            self.k.surface.detect_near_merges(self.p.cones)
+            self.k.stencils.build(self.p.mode == MODES["full"], local=True)
+        else:
             self.detect_surface()
             self.build_stencils()
-        return found, merged
 
     def intermediate_velocity(self, dt: float) -> None:
         self.k.velocity.intermediate_velocity(dt)

@@ -17,7 +17,8 @@ the fluid's side of its support, is dry: it drops out of the PPE and of every st
 """
 import taichi as ti
 
-from ..constants import DUMMY, FLUID, WALL
+from ..constants import (CHANGED_ACTIVE, CHANGED_NSUM, DUMMY, FLUID, REDO_LIST, REDO_STENCIL,
+                         REDO_SUMS, REDO_WAS_SURFACE, WALL)
 from .fields import Fields
 from .rigid import to_box_frame
 from .weights import weight_slopes
@@ -142,59 +143,72 @@ class SurfaceDetector:
                     empty = 0
         return empty
 
+    @ti.func
+    def wall_state(self, i):
+        """Wet/dry walls: the surface test over all neighbours, and a half-filled fluid side."""
+        kind = self.f.state[i].kind
+        if kind == WALL:
+            s, g, surf, sf, m, mf, a = self.sums(i, False)
+            # the solid fills s - sf of the support, the fluid's side holds the rest of
+            # n0: so a corner, with a quarter of its support on the fluid's side, is
+            # judged like a face (a count of fluid neighbours kept it dry under water)
+            if sf < WET_SHARE * (self.f.prm[None].n0 - (s - sf)) or self.buried(i):
+                surf = 1
+            self.f.surface[i] = surf
+            self.f.active[i] = 1 - surf
+            self.f.nsum[i] = s
+            self.f.grad_n[i] = g
+        elif kind != FLUID:      # dummies, escaped and merged particles
+            self.f.surface[i] = 0
+            self.f.active[i] = 0
+
+    @ti.func
+    def fluid_state(self, i):
+        """Fluid: kernel sum over fluid, wet walls and the dummies behind wet walls."""
+        s, g, surf, sf, m, mf, a = self.sums(i, True)
+        self.f.surface[i] = surf
+        self.f.active[i] = 1
+        self.f.nsum[i] = s
+        self.f.grad_n[i] = g
+        self.f.moment[i] = m
+        self.f.moment_fluid[i] = mf
+
+    @ti.func
+    def cone_state(self, i):
+        """The empty-cone tests of a fluid point that passed Eq. 29's (after every n_j is
+        known, so that a droplet can be told from the water), about the moments it kept."""
+        if self.f.surface[i] == 0:
+            h0 = self.f.prm[None].h0
+            m, mf = self.f.moment[i], self.f.moment_fluid[i]
+            a = self.asymmetry(m, self.f.nsum[i])
+            surf = 0
+            if a > 1e-3:
+                surf = self.empty_cone(i, -m / m.norm())
+            if surf == 0 and self.f.prm[None].cone_all:
+                surf = self.empty_lattice_cone(i)
+            # a particle on top of fluid between walls (the front at a barrier, in a
+            # corner): the walls tilt -m sideways, the fluid alone points to the gap
+            if surf == 0 and self.f.prm[None].cone_fluid and \
+                    mf.norm() > 1e-3 * h0 * self.f.nsum[i]:
+                surf = self.empty_cone(i, -mf / mf.norm())
+            self.f.surface[i] = surf
+
     @ti.kernel
     def _walls(self):
-        """Wet/dry walls: the surface test over all neighbours, and a half-filled fluid side."""
         for i in range(self.f.n[None]):
-            kind = self.f.state[i].kind
-            if kind == WALL:
-                s, g, surf, sf, m, mf, a = self.sums(i, False)
-                # the solid fills s - sf of the support, the fluid's side holds the rest of
-                # n0: so a corner, with a quarter of its support on the fluid's side, is
-                # judged like a face (a count of fluid neighbours kept it dry under water)
-                if sf < WET_SHARE * (self.f.prm[None].n0 - (s - sf)) or self.buried(i):
-                    surf = 1
-                self.f.surface[i] = surf
-                self.f.active[i] = 1 - surf
-                self.f.nsum[i] = s
-                self.f.grad_n[i] = g
-            elif kind != FLUID:      # dummies, escaped particles
-                self.f.surface[i] = 0
-                self.f.active[i] = 0
+            self.wall_state(i)
 
     @ti.kernel
     def _fluid(self):
-        """Fluid: kernel sum over fluid, wet walls and the dummies behind wet walls."""
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
-                s, g, surf, sf, m, mf, a = self.sums(i, True)
-                self.f.surface[i] = surf
-                self.f.active[i] = 1
-                self.f.nsum[i] = s
-                self.f.grad_n[i] = g
-                self.f.moment[i] = m
-                self.f.moment_fluid[i] = mf
+                self.fluid_state(i)
 
     @ti.kernel
     def _fluid_cones(self):
-        """The empty-cone tests of the fluid that passed Eq. 29's (after every n_j is known,
-        so that a droplet can be told from the water), about the moments ``_fluid`` kept."""
-        h0 = self.f.prm[None].h0
         for i in range(self.f.n[None]):
-            if self.f.state[i].kind == FLUID and self.f.surface[i] == 0:
-                m, mf = self.f.moment[i], self.f.moment_fluid[i]
-                a = self.asymmetry(m, self.f.nsum[i])
-                surf = 0
-                if a > 1e-3:
-                    surf = self.empty_cone(i, -m / m.norm())
-                if surf == 0 and self.f.prm[None].cone_all:
-                    surf = self.empty_lattice_cone(i)
-                # a particle on top of fluid between walls (the front at a barrier, in a
-                # corner): the walls tilt -m sideways, the fluid alone points to the gap
-                if surf == 0 and self.f.prm[None].cone_fluid and \
-                        mf.norm() > 1e-3 * h0 * self.f.nsum[i]:
-                    surf = self.empty_cone(i, -mf / mf.norm())
-                self.f.surface[i] = surf
+            if self.f.state[i].kind == FLUID:
+                self.cone_state(i)
 
     def detect(self, cones: bool):
         """Wet/dry walls, then fluid (Eqs. 28-29), then, with ``cones``, the empty-cone tests."""
@@ -202,3 +216,78 @@ class SurfaceDetector:
         self._fluid()
         if cones:
             self._fluid_cones()
+
+    # -- after merges: only what they changed --------------------------------------------------
+    @ti.func
+    def sees_change(self, i, what) -> ti.i32:
+        """Has a neighbour of i changed an output that i reads (``what``: CHANGED_* bits), or,
+        for CHANGED_ACTIVE, the wall that a dummy neighbour backs?"""
+        hit = 0
+        for k in range(1, self.f.nnbr[i]):
+            j = self.f.nbr[i, k]
+            if self.f.changed[j] & what:
+                hit = 1
+            elif what & CHANGED_ACTIVE and self.f.state[j].kind == DUMMY:
+                a = self.f.state[j].anchor
+                if a >= 0:
+                    if self.f.changed[self.f.index_of[a]] & CHANGED_ACTIVE:
+                        hit = 1
+        return hit
+
+    @ti.kernel
+    def _walls_near_merges(self):
+        self.f.active_changed[None] = 0
+        for i in range(self.f.n[None]):
+            self.f.changed[i] = 0
+            if self.f.redo[i] & REDO_LIST:
+                was = self.f.active[i]
+                self.wall_state(i)
+                if self.f.active[i] != was and self.f.state[i].kind == WALL:  # (no list
+                    self.f.changed[i] = CHANGED_ACTIVE    # holds a point merged away)
+                    self.f.active_changed[None] = 1
+
+    @ti.func
+    def redo_sums(self, i):
+        if self.f.surface[i]:
+            self.f.redo[i] |= REDO_WAS_SURFACE
+        self.f.redo[i] |= REDO_SUMS
+        was = self.f.nsum[i]
+        self.fluid_state(i)
+        if self.f.nsum[i] != was:
+            self.f.changed[i] |= CHANGED_NSUM
+
+    @ti.kernel
+    def _fluid_near_merges(self):
+        walls = self.f.active_changed[None]
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID:
+                if self.f.redo[i] & REDO_LIST or (walls and self.sees_change(i, CHANGED_ACTIVE)):
+                    self.redo_sums(i)
+
+    @ti.kernel
+    def _cones_near_merges(self, cones: ti.i32):
+        """The cone tests of the fluid whose sums, or whose neighbours' n_j or active flags,
+        changed (the sums of the latter again first: the same values, for the flag before
+        the cones); then REDO_STENCIL where a stencil's inputs changed: the particle's list,
+        its surface flag, or a neighbour's active flag."""
+        walls = self.f.active_changed[None]
+        for i in range(self.f.n[None]):
+            if self.f.state[i].kind == FLUID and cones:
+                if not self.f.redo[i] & REDO_SUMS and \
+                        self.sees_change(i, CHANGED_NSUM | CHANGED_ACTIVE * walls):
+                    self.redo_sums(i)
+                if self.f.redo[i] & REDO_SUMS:
+                    self.cone_state(i)
+            if self.f.redo[i] & REDO_SUMS and \
+                    self.f.surface[i] != (self.f.redo[i] & REDO_WAS_SURFACE != 0):
+                self.f.redo[i] |= REDO_STENCIL
+            if self.f.redo[i] & REDO_LIST or (walls and self.sees_change(i, CHANGED_ACTIVE)):
+                self.f.redo[i] |= REDO_STENCIL
+
+    def detect_near_merges(self, cones: bool):
+        """``detect`` for the particles whose inputs merges changed (after
+        ``CellList.refresh`` marked the lists it built): the same flags, bit for bit.  Sets
+        REDO_STENCIL on the particles whose stencils must be built again."""
+        self._walls_near_merges()
+        self._fluid_near_merges()
+        self._cones_near_merges(int(cones))
