@@ -2,7 +2,7 @@
 metadata, refusal to overwrite, and a disk that fills up.
 
 Three short runs of the coarse dam break (dx = 14.6 mm, 200 fluid particles, 40 steps, stills
-at 0.01 and 0.03 s): A to t = 0.04 s; B to 0.02 s and then resumed to 0.04 s; C to 0.04 s
+at 0.01 and 0.03 s, a pressure point): A to t = 0.04 s; B to 0.02 s and then resumed to 0.04 s; C to 0.04 s
 again.  A and B must agree bit
 for bit (resume), and so must A and C (determinism).
 """
@@ -29,7 +29,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DAM = str(ROOT / "scenes" / "dam_break_2d.yaml")
 OPTS = ["--set", "discretisation.dx=0.0146", "--set", "output.resolution=[320,240]",
         "--set", "output.checkpoint_interval=0.01", "--set", "output.fields=[vtk,npz]",
-        "--set", "output.fps=60", "--set", "output.stills=[0.01,0.03]", "--quiet"]
+        "--set", "output.fps=60", "--set", "output.stills=[0.01,0.03]",
+        "--set", "output.pressure_points=[[0.0, 0.02]]", "--set", "output.probe_fps=140",
+        "--quiet"]
 
 
 def run(*args):
@@ -96,6 +98,21 @@ def test_resumed_run_matches_the_uninterrupted_one_bitwise(runs):
 def test_two_runs_write_identical_outputs(runs):
     a, _, c = runs
     same_outputs(a, c)
+
+
+def test_a_pressure_point_is_read_after_every_step(runs):
+    """p_0 is the row's instant, which is also the last step of the row's interval: so the
+    interval's largest value is at least p_0, and its mean is at most that.  The point sits
+    under the column at the left wall, wet throughout.  (The resumed run B, whose checkpoint
+    fell inside an interval (rows every 1/140 s, steps of 1 ms), agrees bit for bit: the test
+    above.)"""
+    a, _, _ = runs
+    pr = read_probes(a / "probes.csv")
+    p, mean, peak = (np.asarray(pr[k]) for k in ("p_0", "p_0_mean", "p_0_max"))
+    assert len(p) == 6 and np.isfinite(p).all()
+    assert mean[0] == p[0] and peak[0] == p[0]        # the initial row: no steps yet
+    assert (peak >= p).all() and (mean <= peak).all()
+    assert (peak[1:] > mean[1:]).any()            # intervals of several steps, not one
 
 
 def test_vtk_frames_open_and_match_the_npz_frames(runs, meshio):

@@ -1,5 +1,6 @@
 """Particle probes: connected body of water, front, residual height, CSV probe log."""
 import csv
+import json
 import math
 import time
 
@@ -279,3 +280,22 @@ def test_runup_thin_sheet_reads_one_spacing_short():
     sheet = np.column_stack([np.full(10, wall_x - DX / 2), 0.1 + DX / 2 + DX * np.arange(10)])
     r = runup(np.vstack([x, sheet]), None, wall_x, DX)
     assert r == pytest.approx(0.1 + 9 * DX, abs=1e-12)
+
+
+def test_interval_pressures_weigh_steps_by_dt_and_skip_dry_ones():
+    from taichi_fpm.runs.probes import IntervalPressures
+    acc = IntervalPressures(2)
+    row0 = acc.take([5.0, 7.0])                     # no steps: the instant's values
+    assert row0 == {"p_0_mean": 5.0, "p_0_max": 5.0, "p_1_mean": 7.0, "p_1_max": 7.0}
+    acc.add([100.0, float("nan")], 0.001)           # point 1 dry in this step
+    acc.add([400.0, 2.0], 0.003)
+    kept = IntervalPressures(2, json.loads(json.dumps(acc.state())))   # a checkpoint
+    acc.add([10.0, 4.0], 0.001)
+    kept.add([10.0, 4.0], 0.001)
+    row = acc.take([10.0, 4.0])
+    assert row == kept.take([10.0, 4.0])
+    assert row["p_0_mean"] == pytest.approx((0.1 + 1.2 + 0.01) / 0.005)
+    assert row["p_0_max"] == 400.0
+    assert row["p_1_mean"] == pytest.approx((0.006 + 0.004) / 0.004) and row["p_1_max"] == 4.0
+    acc.add([float("nan"), float("nan")], 0.001)    # a new interval, dry throughout
+    assert all(np.isnan(v) for v in acc.take([0.0, 0.0]).values())

@@ -399,3 +399,21 @@ def test_validate_reports_the_point_cloud_from_the_steps(tmp_path, capsys):
     assert "mean fallbacks per step 2.00" in text
     assert "after the merges (extrapolated, docs/method.md §1.12): 1 steps, 2 rows in all" in text
     assert "fastest fluid 3.25 m/s at t = 0.0020 s (step 2)" in text
+
+
+def test_sloshing_validate_reports_each_periods_largest_step(tmp_path, capsys):
+    """The period peaks of the probe samples, and of p_0_max (every step): an impact of one
+    step between two samples shows only in the second."""
+    from pathlib import Path
+    from taichi_fpm.cases.validate import _validate_sloshing
+    from taichi_fpm.scene import load_scene
+    s = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "sloshing_model_b.yaml")
+    t = np.arange(0, 601) / 300.0                 # two whole periods of 1 s
+    p = 1000.0 + 100.0 * np.sin(2 * np.pi * t)
+    peak = p + np.where(np.abs(t - 1.5) < 1e-3, 25000.0, 0.0)   # a burst between samples
+    _validate_sloshing(s, {"t": t, "p_0": p, "p_0_mean": p, "p_0_max": peak}, tmp_path)
+    out = capsys.readouterr().out
+    lines = [ln for ln in out.splitlines() if ln.strip().startswith("period")]
+    assert len(lines) == 2
+    assert "every step:    1100.0 Pa" in lines[0]
+    assert "every step:   26000.0 Pa (the row at t = 1.500 s)" in lines[1], lines[1]

@@ -108,16 +108,27 @@ def _validate_wave(scene, pr):
 def _validate_sloshing(scene, pr, out):
     m = next((m for m in scene.motions if m.type in ("sway", "roll")), None)
     period = m.period if m is not None else float(pr["t"][-1])   # a table: the whole run
-    for name in (n for n in pr if n.startswith("p_")):
-        pt = scene.output.pressure_points[int(name[2:])]
-        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {period:g} s "
-              f"(and the 99th percentile of the probe samples in it: a peak far above it is a "
-              f"single-step impact spike)")
+    for k_pt, pt in enumerate(scene.output.pressure_points):
+        name = f"p_{k_pt}"
+        if name not in pr:
+            continue
+        print(f"\npeak pressure at {name} ({pt}) in each excitation period T = {period:g} s: "
+              f"of the probe samples, with their 99th percentile (a peak far above it is a "
+              f"burst of one to a few steps: an impact, or a numerical spike), and of every "
+              f"step (the column p_{k_pt}_max; older runs lack it)")
         t_all, p_all = np.asarray(pr["t"]), np.asarray(pr[name])
+        step_max = pr.get(f"{name}_max")
         for k, t, p in peaks_per_period(t_all, p_all, period):
             sel = (t_all >= k * period) & (t_all < (k + 1) * period) & np.isfinite(p_all)
-            print(f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s   "
-                  f"99th percentile {np.percentile(p_all[sel], 99):8.1f} Pa")
+            line = (f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s   "
+                    f"99th percentile {np.percentile(p_all[sel], 99):8.1f} Pa")
+            if step_max is not None:
+                inside = (t_all >= k * period) & (t_all < (k + 1) * period)
+                m = np.where(inside, np.asarray(step_max, float), np.nan)
+                if np.isfinite(m).any():
+                    j = int(np.nanargmax(m))
+                    line += f"   every step: {m[j]:9.1f} Pa (the row at t = {t_all[j]:.3f} s)"
+            print(line)
     _print_steps(out)
 
 

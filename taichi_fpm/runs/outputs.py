@@ -14,7 +14,7 @@ from ..render.scene_view import make_frame, make_frame3d, solid_polygons
 from ..scene import Scene
 from .folder import FIELDS_DIR, FIELDS_INDEX, still_name
 from .probe_log import ProbeWriter
-from .probes import probe_names, probe_values
+from .probes import IntervalPressures, pressures, probe_names, probe_values
 
 
 class Outputs:
@@ -50,6 +50,8 @@ class Outputs:
                     f.truncate(size)
         self.steps_f = open(out / "steps.jsonl", "a" if position else "w", encoding="utf-8")
         self.probes = ProbeWriter(out / "probes.csv", probe_names(scene), append=bool(position))
+        n = len(o.pressure_points)     # read after every step: a probe row samples an instant
+        self.intervals = IntervalPressures(n, pos.get("pressure_interval")) if n else None
         self.formats = set(o.fields)
         self.pvd = None
         if self.formats:
@@ -91,6 +93,7 @@ class Outputs:
                 "n_fields": self.n_fields, "stills_written": self.stills_written,
                 "stills": self.stills,        # read by older versions of the resume
                 "pvd": self.pvd.entries if self.pvd else None,
+                "pressure_interval": self.intervals.state() if self.intervals else None,
                 "sizes": {"steps.jsonl": self.steps_f.tell(),
                           "probes.csv": os.path.getsize(self.out / "probes.csv")}}
 
@@ -106,6 +109,9 @@ class Outputs:
         due_frame = t >= self.next_k * self.period - eps
         due_probe = t >= self.next_p * self.pperiod - eps
         due_stills = [s for s in self.stills if t >= s - eps]
+        if self.intervals is not None and info is not None:
+            self.intervals.add(pressures(self.scene, sim.pressure_state(),
+                                         sim.bodies.frame(0, t)), info.dt)
         if not (due_frame or due_probe or due_stills):
             return
         st = sim.state()
@@ -113,6 +119,9 @@ class Outputs:
         pv = None
         if due_probe:
             pv = probe_values(self.scene, st, sim.bodies.frame(0, t))
+            if self.intervals is not None:
+                n = self.intervals.n
+                pv.update(self.intervals.take([pv[f"p_{k}"] for k in range(n)]))
             self.probes.write(t, pv)
             self.next_p = max(self.next_p + 1, int(math.floor((t + eps) / self.pperiod)) + 1)
         img = None

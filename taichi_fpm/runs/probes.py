@@ -301,12 +301,67 @@ def pressure_at(x: np.ndarray, p: np.ndarray, mask: np.ndarray | None, point, h0
     return float(coef[0])
 
 
+def pressures(scene: Scene, state: dict, frame=None) -> list:
+    """The pressure at each of the scene's pressure points (tank-fixed, through ``frame``),
+    fitted to the fluid and the wet walls."""
+    frame = TankFrame(np.zeros(scene.dimension)) if frame is None else frame
+    kind = state["kind"]
+    wet = (kind == FLUID) | ((kind == WALL) & (state["surface"] == 0))
+    return [pressure_at(state["x"], state["p"], wet, frame.to_world(pt), scene.h0,
+                        kernel=scene.discretisation.weight)
+            for pt in scene.output.pressure_points]
+
+
+class IntervalPressures:
+    """The pressure at each point over every step of a probe interval, where a probe row
+    samples one instant: the mean weighted by the steps' dt (the interval's impulse over its
+    length) and the largest value of a step.  An impact in the incompressible model is a burst
+    of one to a few steps (0.2-2 ms in the sloshing tanks), which samples at the probe rate
+    miss or catch by chance; its impulse, and so the mean, does not depend on dt.  Steps where
+    a point has no value (dry) are left out."""
+
+    def __init__(self, n: int, state: dict | None = None):
+        s = state or {}
+        self.n = n
+        self.sum = list(s.get("sum", [0.0] * n))
+        self.time = list(s.get("time", [0.0] * n))
+        self.max = list(s.get("max", [None] * n))
+        self.steps = int(s.get("steps", 0))
+
+    def add(self, values, dt: float) -> None:
+        self.steps += 1
+        for k, v in enumerate(values):
+            if math.isfinite(v):
+                self.sum[k] += v * dt
+                self.time[k] += dt
+                self.max[k] = v if self.max[k] is None else max(self.max[k], v)
+
+    def take(self, now) -> dict:
+        """``p_k_mean`` and ``p_k_max`` of the interval, then a new interval.  An interval
+        without steps (the initial row) takes the instant's values ``now``."""
+        out = {}
+        for k in range(self.n):
+            if self.steps == 0:
+                mean = peak = now[k]
+            else:
+                mean = self.sum[k] / self.time[k] if self.time[k] > 0 else float("nan")
+                peak = self.max[k] if self.max[k] is not None else float("nan")
+            out[f"p_{k}_mean"], out[f"p_{k}_max"] = mean, peak
+        self.__init__(self.n)
+        return out
+
+    def state(self) -> dict:
+        """What a checkpoint keeps of the interval so far (exact in JSON)."""
+        return {"sum": self.sum, "time": self.time, "max": self.max, "steps": self.steps}
+
+
 # -- the probe row of a scene -----------------------------------------------------------------
 def probe_names(scene: Scene) -> list[str]:
-    """The probe columns of a scene: the standard ones, then its gauges, run-up, pressures."""
+    """The probe columns of a scene: the standard ones, then its gauges, run-up, and for each
+    pressure point p_k (the instant), p_k_mean and p_k_max (over the interval's steps)."""
     o = scene.output
     return (list(PROBE_NAMES) + [f"gauge_{g:g}" for g in o.gauges] + (["runup"] if o.runup else [])
-            + [f"p_{k}" for k in range(len(o.pressure_points))])
+            + [f"p_{k}{s}" for k in range(len(o.pressure_points)) for s in ("", "_mean", "_max")])
 
 
 def probe_values(scene: Scene, state: dict, frame=None) -> dict:
@@ -346,8 +401,6 @@ def probe_values(scene: Scene, state: dict, frame=None) -> dict:
     if o.runup:
         at = floor_point(scene.container.upper[0])
         row["runup"] = runup(x, body, at[0], dx, floor=at[-1], min_neighbours=0)
-    wet = (kind == FLUID) | ((kind == WALL) & (state["surface"] == 0))
-    for k, pt in enumerate(o.pressure_points):
-        row[f"p_{k}"] = pressure_at(x, state["p"], wet, frame.to_world(pt), scene.h0,
-                                    kernel=scene.discretisation.weight)
+    for k, p in enumerate(pressures(scene, state, frame)):
+        row[f"p_{k}"] = p
     return row

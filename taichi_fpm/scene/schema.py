@@ -287,7 +287,10 @@ class Output:
                           "wall, above the floor (probe column runup)")
     pressure_points: list = key([], kind="list", item="vector", unit="m",
                                 doc="points (in the tank's frame) where the pressure is probed "
-                                    "by an MLS fit, probe columns p_0, p_1, ...")
+                                    "by an MLS fit, after every step: probe columns p_k (at the "
+                                    "row's instant), p_k_mean (the dt-weighted mean over the "
+                                    "row's interval) and p_k_max (the largest step's value), "
+                                    "k = 0, 1, ...")
     fields: list = key([], kind="list", item="str", choices=("vtk", "npz"),
                        doc="per-frame particle data written every 1/fps: vtk (a .vtu per frame "
                            "and a .pvd index for ParaView), npz (compressed numpy)")

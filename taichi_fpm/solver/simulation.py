@@ -282,6 +282,14 @@ class Simulation:
         return State(**read_state(self.f), surface=self.f.surface.to_numpy()[:n], t=self.t,
                      step=self.step_count)
 
+    def pressure_state(self) -> dict:
+        """Positions, pressures, kinds and surface flags (what a pressure probe reads after
+        every step): four of :meth:`state`'s nine host reads."""
+        n = self.f.n[None]
+        out = {k: getattr(self.f.state, k).to_numpy()[:n] for k in ("x", "p", "kind")}
+        out["surface"] = self.f.surface.to_numpy()[:n]
+        return out
+
     def counts(self) -> dict:
         """Particle counts: fluid (still in the flow), escaped, merged, wall and dummy."""
         P = self.particles
