@@ -195,6 +195,23 @@ def test_resume_refuses_another_scene_or_no_checkpoint(runs, tmp_path, capsys):
     assert "no checkpoint there" in capsys.readouterr().err
 
 
+def test_resume_refuses_probes_written_with_other_columns(runs, tmp_path, capsys):
+    """A run of a version without p_0_mean and p_0_max cannot be continued into its file."""
+    import shutil
+    old = tmp_path / "old"
+    shutil.copytree(runs[0], old)
+    lines = (old / "probes.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    keep = [i for i, h in enumerate(head) if not h.endswith(("_mean", "_max"))]
+    (old / "probes.csv").write_text("\n".join(",".join(ln.split(",")[i] for i in keep)
+                                               for ln in lines) + "\n")
+    before = (old / "probes.csv").read_bytes()
+    assert run("--end-time", 0.05, "--resume", old) == 2
+    err = capsys.readouterr().err
+    assert "probes.csv: its columns are not the ones this version writes" in err
+    assert "p_0_mean, p_0_max" in err and (old / "probes.csv").read_bytes() == before
+
+
 def folder_digest(folder: Path) -> dict:
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(folder.rglob("*")) if p.is_file()}

@@ -26,6 +26,7 @@ run without touching the last checkpoint.
 """
 from __future__ import annotations
 
+import csv
 import json
 import math
 import signal
@@ -39,6 +40,7 @@ from ..solver import backend, checkpoint
 from . import metadata
 from .folder import FAILURE_FILE, prepare_folder, write_state
 from .outputs import Outputs, vtk_point_data
+from .probes import probe_names
 from .progress import Progress, RunLog
 
 #: return codes of :func:`run` (and of the CLI)
@@ -99,9 +101,26 @@ def run(scene: Scene, out_dir=None, arch: str | None = "cpu", video: bool = True
             raise checkpoint.CheckpointError(
                 f"{out / checkpoint.NAME} was written by a different scene; changed: "
                 + "; ".join(diff[:6]) + (" ..." if len(diff) > 6 else ""))
+        _same_probe_columns(out / "probes.csv", scene)
     start_backend(arch, scene.precision)   # a backend that cannot start leaves no folder
     prepare_folder(out, overwrite, resume)
     return _Run(scene, out, video, end_time, progress, echo, ck, params).go()
+
+
+def _same_probe_columns(path: Path, scene) -> None:
+    """A resumed run appends to probes.csv: its columns must be the ones this version
+    writes (pressure points gained p_k_mean and p_k_max at 63bf8c1)."""
+    if not path.is_file():
+        return
+    with open(path, newline="") as f:
+        old = next(csv.reader(f), None) or []
+    want = ["t", *probe_names(scene)]
+    if old != want:
+        missing = [c for c in want if c not in old]
+        raise checkpoint.CheckpointError(
+            f"{path}: its columns are not the ones this version writes"
+            + (f" (it lacks {', '.join(missing)})" if missing else "")
+            + ": continue the run with the version that started it, or start it again")
 
 
 class _Run:
