@@ -109,19 +109,21 @@ class Outputs:
         due_frame = t >= self.next_k * self.period - eps
         due_probe = t >= self.next_p * self.pperiod - eps
         due_stills = [s for s in self.stills if t >= s - eps]
+        due = due_frame or due_probe or bool(due_stills)
+        st = sim.state() if due else None
+        frame = sim.bodies.frame(0, t)
+        now = None          # the pressure points now: read once, for the interval and the row
         if self.intervals is not None and info is not None:
-            self.intervals.add(pressures(self.scene, sim.pressure_state(),
-                                         sim.bodies.frame(0, t)), info.dt)
-        if not (due_frame or due_probe or due_stills):
+            now = pressures(self.scene, st if due else sim.pressure_state(), frame)
+            self.intervals.add(now, info.dt)
+        if not due:
             return
-        st = sim.state()
         fluid = st["kind"] == FLUID
         pv = None
         if due_probe:
-            pv = probe_values(self.scene, st, sim.bodies.frame(0, t))
+            pv = probe_values(self.scene, st, frame, now)
             if self.intervals is not None:
-                n = self.intervals.n
-                pv.update(self.intervals.take([pv[f"p_{k}"] for k in range(n)]))
+                pv.update(self.intervals.take([pv[f"p_{k}"] for k in range(self.intervals.n)]))
             self.probes.write(t, pv)
             self.next_p = max(self.next_p + 1, int(math.floor((t + eps) / self.pperiod)) + 1)
         img = None
@@ -137,7 +139,7 @@ class Outputs:
                 self.writer.append(img)
             self._fields(st, t)
             self.n_frames += 1
-            pv = pv or probe_values(self.scene, st, sim.bodies.frame(0, t))
+            pv = pv or probe_values(self.scene, st, frame, now)
             step_txt = (f"step {info.step:6d}  dt {info.dt:.2e}  umax {info.umax:.3g}  "
                         f"ppe {info.ppe.iterations} it  surface {info.surface}"
                         if info is not None else "initial state")

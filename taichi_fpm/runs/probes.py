@@ -347,7 +347,8 @@ class IntervalPressures:
                 mean = self.sum[k] / self.time[k] if self.time[k] > 0 else float("nan")
                 peak = self.max[k] if self.max[k] is not None else float("nan")
             out[f"p_{k}_mean"], out[f"p_{k}_max"] = mean, peak
-        self.__init__(self.n)
+        self.sum, self.time = [0.0] * self.n, [0.0] * self.n
+        self.max, self.steps = [None] * self.n, 0
         return out
 
     def state(self) -> dict:
@@ -364,10 +365,11 @@ def probe_names(scene: Scene) -> list[str]:
             + [f"p_{k}{s}" for k in range(len(o.pressure_points)) for s in ("", "_mean", "_max")])
 
 
-def probe_values(scene: Scene, state: dict, frame=None) -> dict:
+def probe_values(scene: Scene, state: dict, frame=None, p_points=None) -> dict:
     """The probe row of one state (positions of particle centres, m).  ``frame``: the tank's
     :class:`~taichi_fpm.bodies.TankFrame` now: gauges, the run-up wall and pressure points are
-    tank-fixed points (in a rolling tank the gauges read along the vertical through them)."""
+    tank-fixed points (in a rolling tank the gauges read along the vertical through them).
+    ``p_points``: :func:`pressures` of this state, if already taken."""
     x, kind = state["x"], state["kind"]
     fluid = kind == FLUID
     dx = scene.discretisation.dx
@@ -401,6 +403,6 @@ def probe_values(scene: Scene, state: dict, frame=None) -> dict:
     if o.runup:
         at = floor_point(scene.container.upper[0])
         row["runup"] = runup(x, body, at[0], dx, floor=at[-1], min_neighbours=0)
-    for k, p in enumerate(pressures(scene, state, frame)):
+    for k, p in enumerate(pressures(scene, state, frame) if p_points is None else p_points):
         row[f"p_{k}"] = p
     return row
