@@ -136,8 +136,8 @@ def test_run_writes_the_run_folder(tank_run):
 
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "finished" and s["steps"] == len(steps)
-    assert s["counts"] == {"fluid": 200, "escaped": 0, "too_fast": 0, "merged": 0, "wall": 51,
-                           "dummy": 177}
+    assert s["counts"] == {"fluid": 200, "escaped": 0, "too_fast": 0, "merged": 0, "filled": 0,
+                           "wall": 51, "dummy": 177}
     assert s["arch"]["precision"] == "f64" and set(s["timings_s"]) >= {"ppe", "stencils"}
 
 

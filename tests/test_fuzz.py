@@ -630,23 +630,24 @@ def test_bytes_per_particle_matches_the_fields():
 
     for dim, k in ((2, 54), (3, 20)):
         a, b = total(dim, 640, k), total(dim, 1280, k)
-        # per particle, plus 4 f64 block partial sums per 64 particles (estimate_memory)
-        assert (b - a) / 640 == bytes_per_particle(dim, k, "f64") + 0.5, (dim, (b - a) / 640)
+        # per particle, plus 4 f64 block partial sums and the hole filling's 2 i32 block
+        # counts per 64 particles (estimate_memory)
+        assert (b - a) / 640 == bytes_per_particle(dim, k, "f64") + 0.625, (dim, (b - a) / 640)
 
 
 def test_memory_estimate_of_the_base_scene():
     s = load_scene(BASE_FILE)
     n, k = estimate_particles(s), scene_mod.default_capacity(2, 3.0)
-    assert k == 54 and bytes_per_particle(2, k, "f64") == 3792
-    assert bytes_per_particle(3, 189, "f64") == 13176
+    assert k == 54 and bytes_per_particle(2, k, "f64") == 3824
+    assert bytes_per_particle(3, 189, "f64") == 13216
     # per cell: the cell list's 4 i32, the multigrid's levels (twice the grid at most) with a
     # 3^d stencil, right side, two unknowns and an inverse diagonal each
     assert bytes_per_cell(2, "f64") == 16 + 2 * (13 * 8 + 4)
     assert bytes_per_cell(3, "f64") == 16 + 2 * (31 * 8 + 4)
-    # the particles' fields are most of it: 9,531 x 3,792 bytes, and 22,192 cells (with the
+    # the particles' fields are most of it: 9,531 x 3,824 bytes, and 22,192 cells (with the
     # open top's headroom) x 232 bytes = 19 % more
     f64 = estimate_memory(s)
-    assert n * 3792 < f64 < n * 3792 * 1.25
+    assert n * 3824 < f64 < n * 3824 * 1.25
     s.precision = "f32"     # floats halve, the integer fields stay: 59 % of the f64 figure
     assert estimate_memory(s) < 0.65 * f64
     s.discretisation.max_neighbours = 200  # an explicit capacity replaces the estimate
@@ -672,7 +673,7 @@ def test_scene_that_does_not_fit_is_refused_with_the_estimate(monkeypatch, tmp_p
     assert msg.startswith(f"{BASE_FILE}: discretisation.dx: asks for about {n:,} particles "
                           f"needing about {need / 2**20:,.1f} MiB"), msg
     assert f"this machine has {avail / 2**20:,.1f} MiB available" in msg, msg
-    assert "3,792 bytes each" in msg
+    assert "3,824 bytes each" in msg
 
 
 def test_large_3d_scene_refused_before_allocation(monkeypatch, tmp_path):

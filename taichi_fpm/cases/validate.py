@@ -150,6 +150,10 @@ def _print_steps(out):
     left = [s.get("ill_posed_left", 0) for s in steps]      # absent before 45dab8a
     print(f"interior rows still ill posed after the merges (extrapolated, docs/method.md "
           f"§1.12): {sum(v > 0 for v in left)} steps, {sum(left)} rows in all")
+    merged = sum(s.get("merged", 0) for s in steps)
+    filled = [s.get("filled", 0) for s in steps]             # absent before the filling
+    print(f"points merged {merged}; holes filled {sum(filled)} (in {sum(v > 0 for v in filled)} "
+          f"steps), {sum(s.get('unfilled', 0) for s in steps)} left for want of a free slot")
     k = int(np.argmax([s["umax"] for s in steps]))
     print(f"fastest fluid {steps[k]['umax']:.2f} m/s at t = {steps[k]['t']:.4f} s (step "
           f"{steps[k]['step']})")

@@ -148,7 +148,7 @@ class _Run:
         self.sim = sim = Simulation(scene, log=lambda m: log(str(m)))
         c = sim.counts()
         log(f"particles: {c['fluid']} fluid, {c['wall']} wall, {c['dummy']} dummy "
-            f"({c['fluid'] + c['escaped'] + c['merged'] + c['wall'] + c['dummy']} in all)")
+            f"({sim.particles.n} in all)")
         log(f"dx = {sim.dx:g} m, h0 = {sim.h0:g} m (support ratio "
             f"{scene.discretisation.support_ratio:g}), n0 = {sim.n0:.6g}, neighbour capacity "
             f"{sim.f.max_neighbours}")

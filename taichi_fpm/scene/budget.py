@@ -77,17 +77,22 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     u_tilde grad_n dr dv    (7 d + 1) F                  120
       moment moment_fluid
       v_slip nsum
+    fill_at fill_gap        (d + 1) F + 2 I              32
+      fill_rank free_slot
+      (holes.py)
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 3792 bytes; 3D f64 at ratio 3 (K = 189): 13176 bytes.  Plus, per
-    particle, 32 bytes per 64 of the block partial sums, added by :func:`estimate_memory`
-    (and their lanes' sums, 32 sqrt(capacity / 64) bytes in all: left out).
+    2D f64 at ratio 3: 3824 bytes; 3D f64 at ratio 3 (K = 189): 13216 bytes.  Plus, per
+    particle, 40 bytes per 64 of the block partial sums and the hole filling's block counts,
+    added by :func:`estimate_memory` (and the lanes' sums, 32 sqrt(capacity / 64) bytes in
+    all: left out).
     """
     F, I, K, d = (8 if precision == "f64" else 4), 4, max_neighbours, dim
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
     return (3 * struct + 14 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F
-            + (nb * nb + 2 * nb + d * nb) * F + 13 * F + (7 * d + 1) * F)
+            + (nb * nb + 2 * nb + d * nb) * F + 13 * F + (7 * d + 1) * F
+            + (d + 1) * F + 2 * I)
 
 
 def bytes_per_cell(dim: int, precision: str = "f64") -> int:
@@ -102,14 +107,15 @@ def estimate_memory(s: Scene, particles: int | None = None) -> int:
     """Bytes the fields of a run of ``s`` will take, from the particle estimate.
 
     Per-particle fields (:func:`bytes_per_particle`) times the particle estimate, plus the
-    block partial sums (4 f64 per 64 particles) and the per-cell fields
+    block partial sums (4 f64 per 64 particles), the hole filling's block counts (2 i32 per
+    64) and the per-cell fields
     (:func:`bytes_per_cell`) over the container, its dummy layers and, for an open top, three
     heights of headroom.
     """
     d = s.discretisation
     n = estimate_particles(s) if particles is None else particles
     k = d.max_neighbours or default_capacity(s.dimension, d.support_ratio)
-    total = n * bytes_per_particle(s.dimension, k, s.precision) + (n // 64 + 1) * 4 * 8
+    total = n * bytes_per_particle(s.dimension, k, s.precision) + (n // 64 + 1) * (4 * 8 + 2 * 4)
     h0 = d.support_ratio * d.dx * (1.0 + 1e-6)
     depth = ((d.dummy_layers or math.ceil(d.support_ratio)) + 2) * d.dx
     cells = 1

@@ -31,6 +31,7 @@ def save(path, sim, runner: dict, parameters: dict) -> None:
     st = read_state(sim.f)
     meta = {"format": FORMAT, "t": sim.t, "step": sim.step_count, "dt": sim.dt,
             "escaped": sim.escaped, "too_fast": sim.too_fast, "merged": sim.merged,
+            "filled": sim.filled,
             "retries": sim.retries, "timings": dict(sim.timings),
             "dimension": sim.dim, "runner": runner, "parameters": parameters}
     path = Path(path)
@@ -88,5 +89,6 @@ def restore(sim, ck: dict) -> None:
     sim.escaped, sim.retries = int(meta["escaped"]), int(meta["retries"])
     sim.too_fast = int(meta.get("too_fast", 0))
     sim.merged = int(meta.get("merged", 0))
+    sim.filled = int(meta.get("filled", 0))
     sim.kernels.walls.set_bodies(sim.bodies, sim.t, sim.t)
     sim.timings.update(meta["timings"])

@@ -169,6 +169,13 @@ class Fields:
         # the nearest fluid point closer than the merge distance, or of an ill-posed row; after
         # the repair (step.py) partner >= 0 marks a row still ill posed
         self.partner = ti.field(ti.i32, shape=capacity)
+        # hole filling (holes.py): each point's proposed new point and its emptiness (0:
+        # none), the proposal's rank (-1: none), the free slots in order, per-block counts
+        self.fill_at = ti.Vector.field(dim, float, shape=capacity)
+        self.fill_gap = ti.field(float, shape=capacity)
+        self.fill_rank = ti.field(ti.i32, shape=capacity)
+        self.free_slot = ti.field(ti.i32, shape=capacity)
+        self.fill_blocks = ti.field(ti.i32, shape=(capacity // self.block + 2, 2))
         self.count = ti.field(ti.i32, shape=())   # what a point-cloud kernel counts and returns
         self.diag = ti.field(float, shape=N_DIAG)                    # per-step diagnostics
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from . import backend
 from .cloud import PointCloud
 from .fields import Fields
+from .holes import HoleFilling
 from .neighbours import CellList
 from .ppe import BiCGSTAB, CellMultigrid, PressureRows
 from .projection import Projection
@@ -34,6 +35,7 @@ class KernelSet:
     surface: SurfaceDetector
     walls: Walls
     cloud: PointCloud
+    holes: HoleFilling
     velocity: IntermediateVelocity
     rows: PressureRows
     bicgstab: BiCGSTAB
@@ -46,7 +48,8 @@ class KernelSet:
     def create(cls, dim: int, capacity: int, max_neighbours: int, max_cells: int) -> "KernelSet":
         f = Fields(dim, capacity, max_neighbours, max_cells)
         return cls(f=f, cells=CellList(f), stencils=Stencils(f), surface=SurfaceDetector(f),
-                   walls=Walls(f), cloud=PointCloud(f), velocity=IntermediateVelocity(f),
+                   walls=Walls(f), cloud=PointCloud(f), holes=HoleFilling(f),
+                   velocity=IntermediateVelocity(f),
                    rows=PressureRows(f), bicgstab=BiCGSTAB(f), multigrid=CellMultigrid(f),
                    projection=Projection(f), loops=backend.loops())
 

@@ -74,6 +74,7 @@ class Simulation:
         self.escaped = 0      # fluid particles that left the grid (kept, kind ESCAPED)
         self.too_fast = 0     # of them, those faster than solver.max_speed
         self.merged = 0       # fluid points merged into a neighbour (kept, kind MERGED)
+        self.filled = 0       # new fluid points put into holes, in merged points' slots
 
     @property
     def timings(self) -> dict:
@@ -173,6 +174,7 @@ class Simulation:
                      f"(e.g. id {info.fast_id} at {info.fast_speed:.4g} m/s) left the flow; "
                      f"kept, frozen, as 'escaped' ({self.escaped} in all)")
         self.merged += info.merged
+        self.filled += info.filled
         self.t, self.step_count, self.dt = self.t + dt, self.step_count + 1, next_dt
         self._in_step = False
         info.step, info.t, info.escaped = self.step_count, self.t, self.escaped
@@ -291,9 +293,11 @@ class Simulation:
         return out
 
     def counts(self) -> dict:
-        """Particle counts: fluid (still in the flow), escaped, merged, wall and dummy."""
+        """Particle counts: fluid (still in the flow), escaped, merged, filled (new points in
+        merged points' slots), wall and dummy."""
         P = self.particles
         fluid = P.count(FLUID)
-        return {"fluid": fluid - self.escaped - self.merged, "escaped": self.escaped,
-                "too_fast": self.too_fast, "merged": self.merged, "wall": P.count(WALL),
+        return {"fluid": fluid - self.escaped - self.merged + self.filled,
+                "escaped": self.escaped, "too_fast": self.too_fast, "merged": self.merged,
+                "filled": self.filled, "wall": P.count(WALL),
                 "dummy": P.n - fluid - P.count(WALL)}

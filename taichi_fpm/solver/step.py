@@ -9,7 +9,8 @@ sub-steps in the paper's order:
      where the merge changed them;
   4. intermediate velocity (Eq. 4);
   5. pressure rows (Eq. 7, Eq. 9 at walls) and BiCGSTAB, warm-started from p^n;
-  6. projection (Eq. 5), then the point-cloud guards and corrections.
+  6. projection (Eq. 5), then the point-cloud guards and corrections, and new points in the
+     holes of the cloud (docs/method.md §1.12).
 
 A :class:`TimeStep` belongs to one simulation (a test may replace one of its sub-steps); the
 kernels it calls are a shared :class:`~.pool.KernelSet`.  Each phase clock waits for the
@@ -54,6 +55,8 @@ class StepInfo:
     escaped: int = 0
     fallback_interior: int = 0   # of the fallback, those not on the free surface (p = 0 there)
     merged: int = 0        # fluid points merged into a neighbour in this step
+    filled: int = 0        # new fluid points put into holes in this step
+    unfilled: int = 0      # holes left for want of a free slot
     ill_posed: int = 0     # interior rows found not well posed (then merged away)
     ill_posed_left: int = 0  # rows still not well posed after the merges (ROW_EXTRAPOLATED)
     min_gap: float = 0.0   # smallest distance between two fluid points at the stencils, m
@@ -72,7 +75,8 @@ class StepInfo:
                 "fallback_interior": self.fallback_interior, "ballistic": self.ballistic,
                 "dry_walls": self.dry_walls, "penetration": self.penetration, "umax": self.umax,
                 "mean_interior_n_over_n0": self.mean_n_ratio, "shift_max": self.shift_max,
-                "merged": self.merged, "ill_posed": self.ill_posed,
+                "merged": self.merged, "filled": self.filled, "unfilled": self.unfilled,
+                "ill_posed": self.ill_posed,
                 "ill_posed_left": self.ill_posed_left,
                 "min_gap_dx": self.min_gap_dx, "retries": self.retries,
                 "escaped": self.escaped,
@@ -87,6 +91,7 @@ class TimeStep:
         self.timings = {k: 0.0 for k in PHASES}
         self.merged = 0       # points merged in the last attempt
         self.ill_posed = 0    # interior rows found ill posed in the last attempt
+        self.filled = self.unfilled = 0   # holes filled / left in the last attempt
 
     @contextmanager
     def phase(self, name: str):
@@ -178,6 +183,11 @@ class TimeStep:
         if p.velocity_filter > 0:
             c.smooth_velocity()
 
+    def fill_holes(self) -> tuple:
+        """New points in the holes of the cloud (docs/method.md §1.12): (put in, left for
+        want of a free slot)."""
+        return self.k.holes.fill()
+
     # -- one attempt ------------------------------------------------------------------------------
     def __call__(self, t: float, dt: float):
         """Sub-steps 1-6 from the state at t.  Returns (solve result, fluid particles that
@@ -200,6 +210,7 @@ class TimeStep:
         with self.phase("project"):
             self.project(dt)
             self.correct_cloud(dt)
+            self.filled, self.unfilled = self.fill_holes()
         return res, escaped
 
     def info(self, step: int, t: float, dt: float, res: SolveResult) -> StepInfo:
@@ -212,7 +223,8 @@ class TimeStep:
                         mean_n_ratio=float(diag[D_NSUM] / max(diag[D_NINTERIOR], 1) / self.p.n0),
                         shift_max=float(diag[D_SHIFT_MAX]),
                         nan=int(diag[D_NAN]),
-                        merged=self.merged, ill_posed=self.ill_posed,
+                        merged=self.merged, filled=self.filled, unfilled=self.unfilled,
+                        ill_posed=self.ill_posed,
                         min_gap=float(diag[D_MIN_GAP]),
                         fallback_interior=int(diag[D_FALLBACK_INTERIOR]),
                         ill_posed_left=int(diag[D_ILL_POSED_LEFT]))
