@@ -26,7 +26,9 @@ def filler(request):
     dim = request.param
     c = core(dim)
     c.surface = SurfaceDetector(c.f)
-    return c, HoleFilling(c.f)
+    # 3D scenes fill nothing (holes.HOLE); the kernels are the same, so they are tested in 3D
+    # with the 2D hole size on a lattice, where it tells vacancies
+    return c, HoleFilling(c.f, hole=0.9)
 
 
 def linear(x):
@@ -164,3 +166,14 @@ def test_a_vacancy_off_the_lattice_directions_is_filled_at_its_centre(filler):
     there = fl | (st["kind"] == WALL)
     d = np.sort(np.linalg.norm(st["x"][there] - st["x"][new[0]], axis=1))
     assert d[1] >= 0.9 * DX
+
+
+def test_3d_scenes_fill_nothing_and_2d_ones_take_holes_of_0_9_dx():
+    """The hole size by dimension: in 3D a shaken, stretched lattice has places as far from
+    every point as a vacancy's centre (docs/solver-notes.md, thirteenth session)."""
+    from taichi_fpm.solver.holes import HOLE
+    assert HOLE == {2: 0.9, 3: None}
+    c = core(3)
+    hf = HoleFilling(c.f)
+    assert hf.hole is None and hf.fill() == (0, 0)
+    assert HoleFilling(core(2).f).hole == 0.9

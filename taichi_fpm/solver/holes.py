@@ -12,7 +12,8 @@ the emptiest place c near it:
     around it are equally far, not on any lattice direction from one of them).
 
 c is a hole if
-  - no fluid or wall point is closer to it than HOLE dx (its emptiness),
+  - no fluid or wall point is closer to it than HOLE dx (its emptiness; 0.9 in 2D, and no
+    filling in 3D, where a shaken lattice has places as empty as a vacancy: see HOLE),
   - it is inside the water: in every lattice direction (2D: the 8 of the square; 3D: the 6
     axes and 8 main diagonals of the cube) a fluid or wall point of i's list lies inside a
     cone about it, so that the free surface and spray are never filled,
@@ -37,10 +38,16 @@ from .fields import Fields
 from .stencils import ballistic
 from .walls import set_slip_velocities, velocity_for_derivatives, wall_distance
 
-#: a place farther than this fraction of dx from every fluid and wall point is a hole: above
-#: the 0.73-0.90 dx that one dx along a cube's diagonal lies from a (shaken) lattice's points,
-#: so a healthy 3D cloud has none, and above the largest merge distance
-HOLE = 0.9
+#: a place farther than this fraction of dx from every fluid and wall point is a hole, by
+#: dimension.  2D: a vacancy of a square lattice is 1 dx from its neighbours, the square's
+#: centre 0.71 dx; shaken by +-0.2 dx, no place of the lattice is farther than 0.85 dx from
+#: it (0.91-0.92 dx stretched by 5-10 %, on under 1e-4 of its area); 0.9 is also above the
+#: largest merge distance.  3D: the cube's centre is 0.87 dx from its corners, and a lattice
+#: shaken by +-0.2 dx has places 0.93 dx from every point (0.95-0.99 dx stretched by 5-10 %),
+#: as far as a vacancy's centre: the distance cannot tell a hole, and a 3D run filled every
+#: merged slot at once and left thousands of such places (docs/solver-notes.md, thirteenth
+#: session).  So no filling in 3D (None) until a test can tell.
+HOLE = {2: 0.9, 3: None}
 #: the climb's moves, in dx
 CLIMB = (0.25, 0.125, 0.0625)
 
@@ -67,9 +74,11 @@ def inside_cone(dim: int) -> float:
 
 @ti.data_oriented
 class HoleFilling:
-    def __init__(self, fields: Fields):
+    def __init__(self, fields: Fields, hole: float | None = None):
+        """``hole``: the hole size in dx, default HOLE of the dimension (None: no filling)."""
         self.f = fields
         self.dim = fields.dim
+        self.hole = HOLE[self.dim] if hole is None else hole
         starts = lattice_directions(self.dim, False)
         inside = lattice_directions(self.dim, True)
         self.nstart, self.ninside = len(starts), len(inside)
@@ -135,9 +144,10 @@ class HoleFilling:
         return seen == (1 << self.ninside) - 1
 
     @ti.kernel
-    def propose(self):
-        """Each proposer's hole: ``fill_at``, its emptiness ``fill_gap`` (0: none)."""
-        hole, guard = HOLE * self.f.prm[None].dx, self.f.prm[None].guard
+    def propose(self, size: float):
+        """Each proposer's hole (one ``size`` dx from every point): ``fill_at``, its
+        emptiness ``fill_gap`` (0: none)."""
+        hole, guard = size * self.f.prm[None].dx, self.f.prm[None].guard
         for i in range(self.f.n[None]):
             gap, at = 0.0, self.f.state[i].x
             if self.proposer(i):
@@ -150,12 +160,12 @@ class HoleFilling:
             self.f.fill_at[i] = at
 
     @ti.func
-    def goes_ahead(self, i) -> ti.i32:
+    def goes_ahead(self, i, hole) -> ti.i32:
         """i's proposal is not overruled by an emptier one (or an equal one of a lower
-        index) closer to it than HOLE dx."""
+        index) closer to it than ``hole`` (m)."""
         ok = self.f.fill_gap[i] > 0.0
         if ok:
-            hole, gi, ci = HOLE * self.f.prm[None].dx, self.f.fill_gap[i], self.f.fill_at[i]
+            gi, ci = self.f.fill_gap[i], self.f.fill_at[i]
             for k in range(1, self.f.nnbr[i]):
                 j = self.f.nbr[i, k]
                 gj = self.f.fill_gap[j]
@@ -165,7 +175,7 @@ class HoleFilling:
         return ok
 
     @ti.kernel
-    def insert(self) -> ti.i32:
+    def insert(self, size: float) -> ti.i32:
         """Rank the proposals that go ahead and the free slots (per-block counts, then a short
         serial scan of the block totals, as the cell list's), and put the r-th new point into
         the r-th free slot.  Returns the proposals that went ahead; ``count`` the points put
@@ -175,7 +185,7 @@ class HoleFilling:
         nb = (n + B - 1) // B
         for i in range(n):
             self.f.fill_rank[i] = -1
-            if self.goes_ahead(i):
+            if self.goes_ahead(i, size * self.f.prm[None].dx):
                 self.f.fill_rank[i] = 0
         for b in range(nb):
             go, nfree = 0, 0
@@ -233,7 +243,9 @@ class HoleFilling:
 
     def fill(self) -> tuple:
         """One pass: (points put in, holes left for want of a free slot)."""
-        self.propose()
-        went = self.insert()
+        if self.hole is None:
+            return 0, 0
+        self.propose(self.hole)
+        went = self.insert(self.hole)
         put = self.f.count[None]
         return put, went - put
