@@ -66,9 +66,9 @@ def lattice_directions(dim: int, diagonals_only_main: bool):
 def inside_cone(dim: int) -> float:
     """The cosine of the half-angle of the inside test's cones.  They overlap (22.5 deg would
     just cover every direction in 2D, 35.3 deg in 3D), so that the centre of a vacancy of two
-    points, whose rim has gaps of up to 27 deg as seen from it, counts as inside; an empty
-    sector of 60 deg (2D) or a cone of 45 deg (3D) still makes a place part of the outside,
-    where a free surface leaves 180."""
+    points, whose rim has gaps of up to 27 deg as seen from it, counts as inside.  In 2D an
+    empty sector wider than 105 deg always holds a whole cone, and a free surface leaves 180;
+    in 3D an empty half-space holds whole cones too."""
     return math.cos(math.radians(30.0 if dim == 2 else 45.0))
 
 
