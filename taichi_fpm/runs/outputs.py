@@ -110,6 +110,8 @@ class Outputs:
         due_probe = t >= self.next_p * self.pperiod - eps
         due_stills = [s for s in self.stills if t >= s - eps]
         due = due_frame or due_probe or bool(due_stills)
+        if not due and self.intervals is None:
+            return
         st = sim.state() if due else None
         frame = sim.bodies.frame(0, t)
         now = None          # the pressure points now: read once, for the interval and the row

@@ -175,11 +175,11 @@ class HoleFilling:
         return ok
 
     @ti.kernel
-    def insert(self, size: float) -> ti.i32:
+    def rank(self, size: float) -> ti.i32:
         """Rank the proposals that go ahead and the free slots (per-block counts, then a short
-        serial scan of the block totals, as the cell list's), and put the r-th new point into
-        the r-th free slot.  Returns the proposals that went ahead; ``count`` the points put
-        in."""
+        serial scan of the block totals, as the cell list's): the r-th new point is to go into
+        the r-th free slot.  Returns the proposals that went ahead; the free slots' total is
+        left in ``fill_blocks[nb, 1]``."""
         B = ti.static(self.f.block)
         n = self.f.n[None]
         nb = (n + B - 1) // B
@@ -212,15 +212,20 @@ class HoleFilling:
                 if self.f.state[i].kind == MERGED:
                     self.f.free_slot[nfree] = i
                     nfree += 1
-        set_slip_velocities(self.f, True)
+        return self.f.fill_blocks[nb, 0]
+
+    @ti.kernel
+    def place(self) -> ti.i32:
+        """Put the ranked proposals into their free slots; the number put in."""
+        n = self.f.n[None]
+        nb = (n + self.f.block - 1) // self.f.block
         total_free = self.f.fill_blocks[nb, 1]
-        self.f.count[None] = 0
+        set_slip_velocities(self.f, True)
         for i in range(n):
             r = self.f.fill_rank[i]
             if r >= 0 and r < total_free:
                 self.put(i, self.f.free_slot[r])
-                ti.atomic_add(self.f.count[None], 1)
-        return self.f.fill_blocks[nb, 0]
+        return ti.min(self.f.fill_blocks[nb, 0], total_free)
 
     @ti.func
     def put(self, i, s):
@@ -246,6 +251,6 @@ class HoleFilling:
         if self.hole is None:
             return 0, 0
         self.propose(self.hole)
-        went = self.insert(self.hole)
-        put = self.f.count[None]
+        went = self.rank(self.hole)
+        put = self.place() if went else 0     # most steps propose nothing: no wall pass
         return put, went - put
