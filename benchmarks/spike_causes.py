@@ -47,7 +47,7 @@ def main() -> int:
     a = ap.parse_args()
     from taichi_fpm.cases.metrics import single_sample_spikes
     from taichi_fpm.constants import FLUID, MERGED, WALL
-    from taichi_fpm.runs.probes import pressure_at
+    from taichi_fpm.runs.probes import pressures
     from taichi_fpm.scene import load_scene
     from taichi_fpm.solver import Simulation, backend
     backend.init("cpu", "f64", announce=None)
@@ -82,18 +82,17 @@ def main() -> int:
         fluid, walls = s.kind == FLUID, s.kind == WALL
         kind_of = np.full(last.size, -1, np.int64)
         kind_of[s.id] = s.kind
-        wet = fluid | (walls & (s.surface == 0))
         counted = fluid | walls
         ids, flags = s.id[counted], s.surface[counted]
         before = np.where(last[ids] >= 0, last[ids], flags)    # no flag yet: no flip
         last[ids] = flags
         xc, fc = s.x[counted], fluid[counted]
         wx = s.x[walls]
-        row_p, row_sw, row_u = [], [], []
+        row_sw, row_u = [], []
         frame = sim.bodies.frame(0, sim.t)      # the points are tank-fixed
+        row_p = pressures(sc, s, frame)         # the probes' own fit
         for k, pt in enumerate(frame.to_world(points)):
             near = ((xc - pt) ** 2).sum(1) < (a.radius * h0) ** 2
-            row_p.append(pressure_at(s.x, s.p, wet, pt, h0, kernel=sc.discretisation.weight))
             nf, nw = near & fc, near & ~fc
             merged = int((kind_of[near_before[k]] == MERGED).sum())
             near_before[k] = ids[nf]
