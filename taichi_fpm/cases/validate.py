@@ -119,15 +119,15 @@ def _validate_sloshing(scene, pr, out):
         t_all, p_all = np.asarray(pr["t"]), np.asarray(pr[name])
         step_max = pr.get(f"{name}_max")
         for k, t, p in peaks_per_period(t_all, p_all, period):
-            sel = (t_all >= k * period) & (t_all < (k + 1) * period) & np.isfinite(p_all)
+            inside = (t_all >= k * period) & (t_all < (k + 1) * period)
+            sel = inside & np.isfinite(p_all)
             line = (f"  period {k + 1:2d}: {p:9.1f} Pa at t = {t:.3f} s   "
                     f"99th percentile {np.percentile(p_all[sel], 99):8.1f} Pa")
             if step_max is not None:
-                inside = (t_all >= k * period) & (t_all < (k + 1) * period)
-                m = np.where(inside, np.asarray(step_max, float), np.nan)
-                if np.isfinite(m).any():
-                    j = int(np.nanargmax(m))
-                    line += f"   every step: {m[j]:9.1f} Pa (the row at t = {t_all[j]:.3f} s)"
+                peaks = np.where(inside, np.asarray(step_max, float), np.nan)
+                if np.isfinite(peaks).any():
+                    j = int(np.nanargmax(peaks))
+                    line += f"   every step: {peaks[j]:9.1f} Pa (the row at t = {t_all[j]:.3f} s)"
             print(line)
     _print_steps(out)
 
