@@ -23,8 +23,7 @@ ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 
 def case(scene: str, dx: float, pre: str, steps: int) -> dict:
     sc = fpm.load_scene(os.path.join(ROOT, "scenes", scene + ".yaml"),
-                        {"discretisation.dx": dx, "solver.preconditioner": pre,
-                         "solver.check_every": 1})
+                        {"discretisation.dx": dx, "solver.preconditioner": pre})
     sim = fpm.Simulation(sc, log=lambda m: None)
     first = sim.step().ppe
     ppe0 = sim.timings["ppe"]
@@ -50,8 +49,8 @@ def main() -> int:
     fpm.init("cpu", "f64")
     cases = [("dam_break_2d", 0.0027)] + ([("dam_break_3d_obstacle", 0.0053)] if a.three else [])
     for scene, dx0 in cases:
-        print(f"\n{scene}: first solve (cold) and {a.steps} steps after it; iterations at "
-              f"check_every = 1")
+        print(f"\n{scene}: first solve (cold) and {a.steps} steps after it; iterations to "
+              f"the first under the tolerance")
         print(f"  {'dx mm':>7} {'rows':>8} | {'precond':>9} {'first':>6} {'mean':>6} {'max':>5} "
               f"{'ppe ms/step':>12} {'ms/step':>8}")
         for k in range(a.levels):

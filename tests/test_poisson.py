@@ -29,7 +29,7 @@ def lap(x):
     return -2 * np.pi ** 2 * np.sin(np.pi * x[:, 0]) * np.cos(np.pi * x[:, 1])
 
 
-def solve(weight, mode, dx, max_iterations=5000, tol=1e-10, multigrid=False, check_every=4):
+def solve(weight, mode, dx, max_iterations=5000, tol=1e-10, multigrid=False, check_every=None):
     c = core(2)
     f = c.f
     sc, x, kind, normal = box_cloud(2, dx, 3.0, jitter=0.15, seed=0, open_top=True)
@@ -96,7 +96,7 @@ def test_the_multigrid_preconditioner_needs_few_iterations_at_every_resolution(w
     for dx in DX:
         plain, err_plain, _, n = solve(weight, mode, dx)
         mg, err_mg, _, _ = solve(weight, mode, dx, multigrid=True)
-        run, _, _, _ = solve(weight, mode, dx, multigrid=True, tol=1e-6, check_every=1)
+        run, _, _, _ = solve(weight, mode, dx, multigrid=True, tol=1e-6)
         print(f"\n{mode}/{weight} dx={dx}: plain {plain.describe()}; multigrid {mg.describe()}; "
               f"to 1e-6 {run.iterations}")
         assert mg.converged and mg.restarts == 0 and run.converged, mg.describe()
@@ -170,8 +170,25 @@ def test_warm_start_at_solution_needs_no_iteration():
     # from zero, A = I converges in one iteration
     c.f.sol.fill(0.0)
     r = c.bi.solve(1e-10, 100)
-    assert r.converged and r.iterations <= 4, r.describe()   # 1, rounded up to check_every
+    assert r.converged and r.iterations == 1, r.describe()
     assert np.allclose(c.f.sol.to_numpy()[:50], b, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("multigrid", [False, True])
+def test_the_solve_stops_at_the_first_iteration_under_the_tolerance(multigrid):
+    """The iterations launched past convergence (the host reads the residual every
+    check_every iterations, as on a GPU) change nothing on the device: the same iterate bit
+    for bit, and the same count, as a solve read after every iteration.  Reading only every
+    7, a solve of 11-22 iterations runs up to 6 past its end (docs/method.md §1.7)."""
+    runs = {}
+    for every in (1, 7):
+        r, err, _, n = solve("gaussian", "diffuse", 0.05, tol=1e-8, multigrid=multigrid,
+                             check_every=every)
+        runs[every] = (r, err)
+    (r1, e1), (r7, e7) = runs[1], runs[7]
+    assert r1.converged and r7.converged, (r1.describe(), r7.describe())
+    assert r7.iterations == r1.iterations and r1.iterations % 7 != 0, (r1.iterations,)
+    assert r7.residual == r1.residual and e7 == e1
 
 
 def test_non_convergent_solve_reports_failure():

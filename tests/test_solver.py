@@ -95,8 +95,7 @@ def test_the_multigrid_preconditioned_solve_needs_few_iterations(tank):
     assert max(i.ppe.iterations for i in infos) <= 15
     first = {}
     for pre in ("multigrid", "jacobi"):
-        sc = load_scene("scenes/hydrostatic_tank.yaml", [f"solver.preconditioner={pre}",
-                                                          "solver.check_every=1"])
+        sc = load_scene("scenes/hydrostatic_tank.yaml", [f"solver.preconditioner={pre}"])
         first[pre] = Simulation(sc, log=lambda *a: None).step().ppe
     assert first["multigrid"].converged and first["multigrid"].iterations <= 15, first
     assert first["jacobi"].iterations > 5 * first["multigrid"].iterations, first

@@ -193,8 +193,6 @@ class Solver:
     max_iterations: int = key(1000, kind="int", positive=True, doc="BiCGSTAB iteration cap")
     clamp_negative: bool = key(False, kind="bool",
                                doc="set negative pressures to zero before the projection")
-    check_every: int = key(4, kind="int", positive=True,
-                           doc="iterations between convergence checks (host reads)")
     preconditioner: str = key("multigrid", kind="str", choices=("multigrid", "jacobi"),
                               doc="BiCGSTAB's preconditioner: multigrid = a V-cycle on the cell "
                                   "grid (iterations nearly independent of dx); jacobi = the row "

@@ -169,7 +169,7 @@ class TimeStep:
         if s.preconditioner == "multigrid":
             mg = self.k.multigrid
             mg.setup()
-        return self.k.bicgstab.solve(s.tolerance, s.max_iterations, s.check_every, precond=mg)
+        return self.k.bicgstab.solve(s.tolerance, s.max_iterations, precond=mg)
 
     def project(self, dt: float) -> None:
         self.k.projection.project(dt)
