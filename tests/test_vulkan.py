@@ -160,12 +160,13 @@ def test_dam_break_front_and_height_on_vulkan_are_the_cpus(vk, cpu):
     assert b["converged"].all() and b["t"] >= vc.DAM_END - 1e-9
     # none escaped; points merge where the cloud packs at the impact against the far wall:
     # on the CPU at most 2 % of the fluid (measured 4 of 200 at a09aa64, 2 before), and on
-    # Vulkan as on the CPU within one point (a merge is a 0.5 dx threshold that f32 rounding
-    # can tip at the impact: measured 5)
+    # Vulkan as on the CPU within two points: a merge is a 0.5 dx threshold that f32 rounding
+    # tips at the impact, and the CPU itself in f32 merges 6 where it merges 4 in f64 (22005ad
+    # and 31e8f09; Vulkan in f32 5 and 6)
     for r in (a, b):
         assert not (r["kind"] == ESCAPED).any()
     merged = [int((r["kind"] == MERGED).sum()) for r in (a, b)]
-    assert merged[0] <= 4 and abs(merged[1] - merged[0]) <= 1, merged
+    assert merged[0] <= 4 and abs(merged[1] - merged[0]) <= 2, merged
     fa, fb = (front_errors(r["times"], r["front"], L, G) for r in (a, b))
     ha, hb = (height_errors(r["times"], r["height"], L, G) for r in (a, b))
     # through the far-wall impact: every station up to the wall (Z = 4) is reached
