@@ -13,10 +13,11 @@ follow it, the dot products fused into them) and, preconditioned, two applicatio
 serial loops and the multigrid (``CellMultigrid.fused``) the whole iteration is one launch
 (``_iteration``), the same operations in the same order; the scalars (rho,
 alpha, omega, the dots) live in a field.  The solve stops at the first iteration whose
-residual is under the tolerance: every operation of an iteration is skipped on the device
-once r.r <= tol^2 b.b (its loops run over no rows), so the host reads the residual only every
-``check_every`` iterations and the iterations it launched past convergence change nothing.
-With serial loops (the CPU) it reads after every iteration, which costs microseconds there.  Dot products are summed per block of rows and then in block
+residual is under the tolerance: once r.r <= tol^2 b.b every operation of an iteration is
+skipped on the device (its loops run over no rows), so the host may read the residual only
+every ``check_every`` iterations, and the iterations it launched past convergence change
+nothing (on a GPU the preconditioner still runs in them).  A CPU reads after every iteration,
+which costs microseconds there.  Dot products are summed per block of rows and then in block
 order, so a solve gives the same bits on every run.  The sums and scalars are in the
 accumulation precision (``Fields.acc``: f64, also in an f32 run, but on Vulkan), the vectors
 and their updates in the working precision.
