@@ -113,6 +113,7 @@ def test_unknown_key_suggests_nearest(tmp_path):
     ("free_surface", "strong_asymmetry", "no scene used it"),
     ("solver", "volume_correction", "removed"),
     ("shifting", "sparse", "never shifted"),
+    ("solver", "check_every", "first iteration under solver.tolerance"),
 ])
 def test_a_removed_key_says_what_happened_to_it(tmp_path, section, key, said):
     d = base()

@@ -27,6 +27,8 @@ REMOVED_KEYS = {
                        "default, skip; docs/solver-notes.md, tenth round)",
     "solver.volume_correction": "removed: it held n/n0 but drove flow at rest and failed "
                                 "sooner (docs/solver-notes.md, tenth round)",
+    "solver.check_every": "removed: the solve stops at the first iteration under "
+                          "solver.tolerance, tested on the device (docs/method.md §1.7)",
 }
 
 
