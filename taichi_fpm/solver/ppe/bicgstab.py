@@ -75,12 +75,6 @@ class BiCGSTAB:
         for i in range(self.f.n[None]):
             dst[i] = self.apply(src, i)
 
-    # Reductions: each block of B rows sums serially into partials[b, c], then the partials
-    # are added in block order: the same sum on every run and thread count (an atomic
-    # top-level sum is not, and made whole runs irreproducible).  The block sums go by lanes
-    # (Fields.lanes): lane l adds its run of consecutive blocks, then the lanes are added in
-    # order.  A CPU has one lane (the plain block-order sum, serial); a GPU about
-    # sqrt(blocks), in parallel, so no GPU thread adds every block.
     @ti.func
     def going(self) -> ti.i32:
         """1 until the residual is under the tolerance (r.r <= tol^2 b.b), then 0."""
@@ -95,6 +89,12 @@ class BiCGSTAB:
     def live_blocks(self):
         return self.blocks() * self.going()
 
+    # Reductions: each block of B rows sums serially into partials[b, c], then the partials
+    # are added in block order: the same sum on every run and thread count (an atomic
+    # top-level sum is not, and made whole runs irreproducible).  The block sums go by lanes
+    # (Fields.lanes): lane l adds its run of consecutive blocks, then the lanes are added in
+    # order.  A CPU has one lane (the plain block-order sum, serial); a GPU about
+    # sqrt(blocks), in parallel, so no GPU thread adds every block.
     @ti.func
     def rows(self, b):
         B = ti.static(self.f.block)
@@ -182,9 +182,8 @@ class BiCGSTAB:
     @ti.func
     def _s_update(self):
         """alpha = rho / r0.v, s = r - alpha v"""
-        alpha = self.narrow(self.sc[ALPHA])
+        alpha = 0.0                    # (unread once converged: the loop has no rows)
         if self.going():
-            alpha = 0.0
             if self.sc[R0V] != 0.0:
                 alpha = self.narrow(self.sc[RHO] / self.sc[R0V])
             else:
@@ -215,9 +214,8 @@ class BiCGSTAB:
         """omega = t.s / t.t, x += alpha ph + omega sh, r = s - omega t, rho' = r0.r, r.r;
         one more iteration counted"""
         go = self.going()
-        omega = self.narrow(self.sc[OMEGA])
+        omega = 0.0
         if go:
-            omega = 0.0
             if self.sc[TT] > 0.0:
                 omega = self.narrow(self.sc[TS] / self.sc[TT])
             if omega == 0.0:
