@@ -190,7 +190,7 @@ class Time:
 
 @dataclass
 class Solver:
-    tolerance: float = key(1.0e-6, kind="float", positive=True,
+    tolerance: float = key(1.0e-5, kind="float", positive=True,
                            doc="BiCGSTAB stop: relative residual of the row-scaled system")
     max_iterations: int = key(1000, kind="int", positive=True, doc="BiCGSTAB iteration cap")
     clamp_negative: bool = key(False, kind="bool",
