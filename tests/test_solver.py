@@ -33,7 +33,8 @@ def tank():
 def test_tank_stays_at_rest(tank):
     sim, level0, infos = tank
     h = level0
-    # |u| <= 1 % of sqrt(g h) is the issue's bound; the solver does ~1e-7 m/s: bound 1e-4 of it
+    # |u| <= 1 % of sqrt(g h) is the issue's bound; the solver does 2e-7 m/s (the PPE tolerance,
+    # 1e-5, sets it: 2e-8 at 1e-6): bound 1e-4 of it
     assert max(i.umax for i in infos) < 1e-4 * np.sqrt(G * h)
     assert all(i.ppe.converged for i in infos)
 
@@ -44,7 +45,7 @@ def test_tank_pressure_is_hydrostatic(tank):
     fl = s["kind"] == FLUID
     err = s["p"][fl] - RHO * G * (level0 - s["x"][fl, 1])
     rms = np.sqrt(np.mean(err ** 2)) / (RHO * G * level0)
-    # issue bound 1 %; measured ~1e-6: the PPE tolerance (1e-6) sets the floor, bound 1e-4
+    # issue bound 1 %; measured 2.5e-6: the PPE tolerance (1e-5) sets the floor, bound 1e-4
     assert rms < 1e-4, rms
 
 
@@ -196,6 +197,6 @@ def test_a_row_left_ill_posed_takes_its_neighbours_pressure_hydrostatically():
     fl = s["kind"] == FLUID
     err = s["p"][fl] - RHO * G * (level0 - s["x"][fl, 1])
     at = np.flatnonzero(s["id"][fl] == deep)[0]
-    # the same bound as the tank above (the PPE tolerance sets the floor, ~1e-6)
+    # the same bound as the tank above (the PPE tolerance sets the floor, ~1e-6 to 1e-5)
     assert abs(err[at]) < 1e-4 * RHO * G * level0, err[at]
     assert np.sqrt(np.mean(err ** 2)) < 1e-4 * RHO * G * level0

@@ -30,12 +30,14 @@ TANK3D = str(ROOT / "scenes" / "hydrostatic_tank_3d.yaml")
 DAM = str(ROOT / "scenes" / "dam_break_2d.yaml")
 
 #: the hydrostatic tanks: 20 steps of 5 ms (water at rest has no CFL limit; Eq. 31 allows
-#: 12 ms in 2D at dx = 20 mm).  The 3D tank is test_solver_3d's (10 x 6 x 5 fluid).
+#: 12 ms in 2D at dx = 20 mm).  The 3D tank is test_solver_3d's (10 x 6 x 5 fluid).  The tanks
+#: compare the precisions at their floor, so the solve goes below it: at the default tolerance
+#: (1e-5) the f64 tank's own error is the solve's (1.5e-6 m/s in 3D), not the precision's.
 TANK_STEPS = 20
-TANK_SETS = ["discretisation.dx=0.02", "time.dt_max=0.005"]
+TANK_SETS = ["discretisation.dx=0.02", "time.dt_max=0.005", "solver.tolerance=1e-6"]
 TANK3D_SETS = ["discretisation.dx=0.02", "container.upper=[0.2, 0.12, 0.16]",
                "fluid_blocks=[{lower: [0, 0, 0], upper: [0.2, 0.12, 0.1]}]",
-               "time.dt_max=0.005"]
+               "time.dt_max=0.005", "solver.tolerance=1e-6"]
 #: the coarse dam break (200 fluid): through the surge's impact on the far wall (the front
 #: reaches Z = 3.89 at t = 0.265 s and the wall, Z = 4, at about 0.275 s) to 0.30 s.
 #: dt_max 5 ms lets Eq. 30 set dt (1.5-5 ms): 117 steps instead of 300.  Measured on the CPU
