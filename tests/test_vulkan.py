@@ -16,8 +16,8 @@ so they are f32's, not Vulkan's):
 - hydrostatic tanks (20 steps of 5 ms): pressure RMS difference 1e-5 rho g h, max speed
   1e-5 m/s, positions 1e-6 m.  f32 carries 6e-8 relative; the tanks' pressure solve stops at
   a relative residual of 1e-6 (their solver.tolerance; the default is 1e-5), which is the
-  floor of either precision's pressure: 10x that.  Measured 9.6e-7 / 1.6e-6 m/s / 1.1e-7 m in 2D, 6.7e-7 / 1.2e-6 m/s /
-  5.9e-8 m in 3D; the CPU in f64 stays at 6e-8 m/s.
+  floor of either precision's pressure: 10x that.  Measured 9.6e-7 / 1.6e-6 m/s / 1.1e-7 m
+  in 2D, 6.7e-7 / 1.2e-6 m/s / 5.9e-8 m in 3D; the CPU in f64 stays at 6e-8 m/s.
 - coarse dam break (200 fluid, to 0.30 s, through the far-wall impact): the Martin & Moyce
   stations reached and covered are the same, each station's time within 0.025 (T units) and
   each residual height within 0.025 (H units).  0.025 is a tenth of the front's acceptance

@@ -32,7 +32,7 @@ DAM = str(ROOT / "scenes" / "dam_break_2d.yaml")
 #: the hydrostatic tanks: 20 steps of 5 ms (water at rest has no CFL limit; Eq. 31 allows
 #: 12 ms in 2D at dx = 20 mm).  The 3D tank is test_solver_3d's (10 x 6 x 5 fluid).  The tanks
 #: compare the precisions at their floor, so the solve goes below it: at the default tolerance
-#: (1e-5) the f64 tank's own error is the solve's (1.5e-6 m/s in 3D), not the precision's.
+#: (1e-5) the tanks' errors are the solve's, not the precision's, and the speed bounds fail.
 TANK_STEPS = 20
 TANK_SETS = ["discretisation.dx=0.02", "time.dt_max=0.005", "solver.tolerance=1e-6"]
 TANK3D_SETS = ["discretisation.dx=0.02", "container.upper=[0.2, 0.12, 0.16]",
