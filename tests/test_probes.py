@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from taichi_fpm.runs.probe_log import ProbeWriter, read_probes
-from taichi_fpm.runs.probes import (connected_fluid, front_position, neighbour_counts,
-                                   residual_height, runup, wave_gauge)
+from taichi_fpm.runs.probes import (PROBE_MAX_AMPLIFICATION, connected_fluid, front_position,
+                                   neighbour_counts, pressure_at, residual_height, runup,
+                                   wave_gauge)
 
 DX = 0.0027
 
@@ -299,3 +300,51 @@ def test_interval_pressures_weigh_steps_by_dt_and_skip_dry_ones():
     assert row["p_1_mean"] == pytest.approx((0.006 + 0.004) / 0.004) and row["p_1_max"] == 4.0
     acc.add([float("nan"), float("nan")], 0.001)    # a new interval, dry throughout
     assert all(np.isnan(v) for v in acc.take([0.0, 0.0]).values())
+
+
+# -- pressure points ---------------------------------------------------------------------------
+def _wall_lattice(dim, dx, depth, width):
+    """Fluid on the lattice dx/2 from a wall at x = 0 (and from the floor), and wall points on
+    the wall every dx below ``depth`` (the dry ones above are not data)."""
+    ax = [np.arange(dx / 2, width, dx)] * (dim - 1) + [np.arange(dx / 2, depth, dx)]
+    fluid = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, dim)
+    wx = [np.zeros(1)] + [np.arange(dx / 2, width, dx)] * (dim - 2) + [np.arange(0, depth, dx)]
+    wall = np.stack(np.meshgrid(*wx, indexing="ij"), -1).reshape(-1, dim)
+    return np.concatenate([fluid, wall])
+
+
+@pytest.mark.parametrize("dim, ratio", [(2, 3.0), (3, 2.5)])
+def test_pressure_point_exact_under_the_surface_and_bounded_above_it(dim, ratio):
+    """A wall probe swept up through a flat surface: hydrostatic p is read exactly (to
+    rounding) up to the top row of points; above it, where a fit extrapolates the water below,
+    no reading is more than PROBE_MAX_AMPLIFICATION times the largest |p| it reads."""
+    dx, depth = 0.01, 0.1
+    h0 = ratio * dx
+    x = _wall_lattice(dim, dx, depth, 0.1)
+    p = 1000.0 * 9.81 * (depth - x[:, -1])
+    top = x[:, -1].max()
+    centre = [0.0] + [0.05] * (dim - 2)
+    for z in np.linspace(top - 2 * h0, top, 17):
+        c = np.array(centre + [z])
+        exact = 1000.0 * 9.81 * (depth - z)
+        assert pressure_at(x, p, None, c, h0) == pytest.approx(exact, rel=1e-9, abs=1e-6)
+    for z in np.linspace(top, top + h0, 17)[1:]:
+        c = np.array(centre + [z])
+        near = ((x - c) ** 2).sum(1) < h0 * h0
+        v = pressure_at(x, p, None, c, h0)
+        if near.sum() < dim + 1:
+            assert math.isnan(v)
+        else:
+            assert abs(v) <= PROBE_MAX_AMPLIFICATION * np.abs(p[near]).max() * (1 + 1e-12)
+
+
+def test_pressure_point_does_not_extrapolate_three_points_below_it():
+    """Sloshing A at t = 8.3435 s (the points within h0 of O, relative to it): a wet wall point
+    and two surface points 4-6 mm below O.  Their linear fit amplifies 271 times and read
+    121 kPa from data of 0-1.8 kPa; the reading now lies within the data."""
+    r = np.array([[0.0, -0.00573170731707315],
+                  [0.0030167058228247, -0.00498436897441873],
+                  [0.0058721507299761, -0.00419444106777997]])
+    p = np.array([1814.1108520427808, 0.0, 0.0])
+    v = pressure_at(r, p, None, np.zeros(2), 0.00732)
+    assert 0.0 <= v <= p.max()

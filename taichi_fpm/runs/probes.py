@@ -274,12 +274,26 @@ def runup(x: np.ndarray, fluid: np.ndarray | None, wall_x: float, dx: float, sid
 
 
 # -- pressure at a point -----------------------------------------------------------------------
+#: The largest amplification sum_j |a_j| of a probe's fit p(point) = sum_j a_j p_j that is
+#: taken (a weighted mean has 1).  A probe on a wall of the initial lattice, from inside the
+#: water up to its top row of points, has at most 1.34 (quadratic) and 1.20 (linear) in 2D at
+#: support ratio 3, 1.49 and 1.16 in 3D at 2.5; above the top row its fit extrapolates the
+#: water below it and grows (6-7 at 0.75 h0 above).  The bound is twice the largest, as the
+#: stencils' MAX_AMPLIFICATION is twice a flat surface's.  Sloshing A's 121 kPa sample at O
+#: was a linear fit of three points 4-6 mm below O that amplified 271 times
+#: (docs/solver-notes.md, seventeenth session).
+PROBE_MAX_AMPLIFICATION = 3.0
+
+
 def pressure_at(x: np.ndarray, p: np.ndarray, mask: np.ndarray | None, point, h0: float,
                 min_points: int = 12, kernel: str = "gaussian") -> float:
-    """Pressure at ``point`` by a moving-least-squares fit (complete quadratic, weighted by the
-    solver's MLS weight ``kernel`` of support h0) to the particles of ``mask`` within h0 of it;
-    a linear fit where fewer than ``min_points`` are there, NaN where fewer than dim + 1.
-    Exact for pressures that are quadratic in space (hydrostatics), on a wall or inside."""
+    """Pressure at ``point`` by a moving-least-squares fit (weighted by the solver's MLS weight
+    ``kernel`` of support h0) to the particles of ``mask`` within h0 of it: the complete
+    quadratic where ``min_points`` or more are there, else the linear; a fit that amplifies the
+    data more than PROBE_MAX_AMPLIFICATION (the point lies beyond the water it reads, and the
+    fit extrapolates) gives way to the next lower order, down to the weighted mean.  NaN where
+    fewer than dim + 1 points are there.  Exact for pressures that are quadratic in space
+    (hydrostatics), on a wall or inside, wherever the quadratic fit is taken."""
     x = np.asarray(x, dtype=np.float64)
     c = np.asarray(point, dtype=np.float64)
     r = x - c
@@ -293,12 +307,16 @@ def pressure_at(x: np.ndarray, p: np.ndarray, mask: np.ndarray | None, point, h0
         return float("nan")
     r, q = r[sel] / h0, np.asarray(p, np.float64)[sel]
     w = weight(np.sqrt(d2[sel]) / h0, kernel)
-    cols = [np.ones(len(r))] + [r[:, a] for a in range(dim)]
+    sw = np.sqrt(w)
+    linear = [np.ones(len(r))] + [r[:, a] for a in range(dim)]
+    fits = [linear]
     if len(r) >= min_points:
-        cols += [r[:, a] * r[:, b] for a in range(dim) for b in range(a, dim)]
-    A = np.stack(cols, axis=1) * np.sqrt(w)[:, None]
-    coef, *_ = np.linalg.lstsq(A, q * np.sqrt(w), rcond=None)
-    return float(coef[0])
+        fits.insert(0, linear + [r[:, a] * r[:, b] for a in range(dim) for b in range(a, dim)])
+    for cols in fits:
+        a = np.linalg.pinv(np.stack(cols, axis=1) * sw[:, None])[0] * sw
+        if np.abs(a).sum() <= PROBE_MAX_AMPLIFICATION:
+            return float(a @ q)
+    return float(w @ q / w.sum())
 
 
 def pressures(scene: Scene, state: dict, frame=None) -> list:
