@@ -317,7 +317,7 @@ def _wall_lattice(dim, dx, depth, width):
 def test_pressure_point_exact_under_the_surface_and_bounded_above_it(dim, ratio):
     """A wall probe swept up through a flat surface: hydrostatic p is read exactly (to
     rounding) up to the top row of points; above it, where a fit extrapolates the water below,
-    no reading is more than PROBE_MAX_AMPLIFICATION times the largest |p| it reads."""
+    a reading is NaN or at most PROBE_MAX_AMPLIFICATION times the largest |p| it reads."""
     dx, depth = 0.01, 0.1
     h0 = ratio * dx
     x = _wall_lattice(dim, dx, depth, 0.1)
@@ -332,19 +332,16 @@ def test_pressure_point_exact_under_the_surface_and_bounded_above_it(dim, ratio)
         c = np.array(centre + [z])
         near = ((x - c) ** 2).sum(1) < h0 * h0
         v = pressure_at(x, p, None, c, h0)
-        if near.sum() < dim + 1:
-            assert math.isnan(v)
-        else:
-            assert abs(v) <= PROBE_MAX_AMPLIFICATION * np.abs(p[near]).max() * (1 + 1e-12)
+        assert math.isnan(v) or near.sum() >= dim + 1 and \
+            abs(v) <= PROBE_MAX_AMPLIFICATION * np.abs(p[near]).max() * (1 + 1e-12)
 
 
 def test_pressure_point_does_not_extrapolate_three_points_below_it():
     """Sloshing A at t = 8.3435 s (the points within h0 of O, relative to it): a wet wall point
     and two surface points 4-6 mm below O.  Their linear fit amplifies 271 times and read
-    121 kPa from data of 0-1.8 kPa; the reading now lies within the data."""
+    121 kPa from data of 0-1.8 kPa: no fit within the bound, so no reading."""
     r = np.array([[0.0, -0.00573170731707315],
                   [0.0030167058228247, -0.00498436897441873],
                   [0.0058721507299761, -0.00419444106777997]])
     p = np.array([1814.1108520427808, 0.0, 0.0])
-    v = pressure_at(r, p, None, np.zeros(2), 0.00732)
-    assert 0.0 <= v <= p.max()
+    assert math.isnan(pressure_at(r, p, None, np.zeros(2), 0.00732))

@@ -275,7 +275,7 @@ def runup(x: np.ndarray, fluid: np.ndarray | None, wall_x: float, dx: float, sid
 
 # -- pressure at a point -----------------------------------------------------------------------
 #: The largest amplification sum_j |a_j| of a probe's fit p(point) = sum_j a_j p_j that is
-#: taken (a weighted mean has 1).  A probe on a wall of the initial lattice, from inside the
+#: taken (it is at least 1).  A probe on a wall of the initial lattice, from inside the
 #: water up to its top row of points, has at most 1.34 (quadratic) and 1.20 (linear) in 2D at
 #: support ratio 3, 1.49 and 1.16 in 3D at 2.5; above the top row its fit extrapolates the
 #: water below it and grows (6-7 at 0.75 h0 above).  The bound is twice the largest, as the
@@ -289,11 +289,12 @@ def pressure_at(x: np.ndarray, p: np.ndarray, mask: np.ndarray | None, point, h0
                 min_points: int = 12, kernel: str = "gaussian") -> float:
     """Pressure at ``point`` by a moving-least-squares fit (weighted by the solver's MLS weight
     ``kernel`` of support h0) to the particles of ``mask`` within h0 of it: the complete
-    quadratic where ``min_points`` or more are there, else the linear; a fit that amplifies the
+    quadratic where ``min_points`` or more are there, else the linear.  A fit that amplifies the
     data more than PROBE_MAX_AMPLIFICATION (the point lies beyond the water it reads, and the
-    fit extrapolates) gives way to the next lower order, down to the weighted mean.  NaN where
-    fewer than dim + 1 points are there.  Exact for pressures that are quadratic in space
-    (hydrostatics), on a wall or inside, wherever the quadratic fit is taken."""
+    fit extrapolates) gives way to the linear one, and where that does too there is no
+    reading: NaN, as where fewer than dim + 1 points are there (a dry point).  Exact for
+    pressures that are quadratic in space (hydrostatics), on a wall or inside, wherever the
+    quadratic fit is taken."""
     x = np.asarray(x, dtype=np.float64)
     c = np.asarray(point, dtype=np.float64)
     r = x - c
@@ -316,7 +317,7 @@ def pressure_at(x: np.ndarray, p: np.ndarray, mask: np.ndarray | None, point, h0
         a = np.linalg.pinv(np.stack(cols, axis=1) * sw[:, None])[0] * sw
         if np.abs(a).sum() <= PROBE_MAX_AMPLIFICATION:
             return float(a @ q)
-    return float(w @ q / w.sum())
+    return float("nan")
 
 
 def pressures(scene: Scene, state: dict, frame=None) -> list:
