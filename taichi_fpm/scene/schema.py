@@ -290,7 +290,9 @@ class Output:
                                     "by an MLS fit, after every step: probe columns p_k (at the "
                                     "row's instant), p_k_mean (the dt-weighted mean over the "
                                     "row's interval) and p_k_max (the largest step's value), "
-                                    "k = 0, 1, ...")
+                                    "k = 0, 1, ...; NaN where the point is dry or lies beyond "
+                                    "the water (no fit there that does not extrapolate, "
+                                    "docs/method.md 7.6)")
     fields: list = key([], kind="list", item="str", choices=("vtk", "npz"),
                        doc="per-frame particle data written every 1/fps: vtk (a .vtu per frame "
                            "and a .pvd index for ParaView), npz (compressed numpy)")
