@@ -53,10 +53,12 @@ _current: Backend | None = None
 # VM whatever the loop does, against 15-20 us for a whole kernel launch with a serial loop.
 # Most of the step's loops at 10k particles do less work than that, and the heavy ones gained
 # little from a second core, so below SERIAL_BELOW particles the loops run serial: the
-# paper's 2D dam break steps 1.24x faster, the 3D barrier case (156k) 1.26-1.9x slower
-# (docs/benchmarks.md, "Serial loops, fused passes, active cells").  Each mode is reproducible bit for bit (the kernels sum
-# in a fixed order); the two agree to rounding only, since LLVM (with Taichi's fast math)
-# compiles a loop body differently inside a serial loop: 5e-13 relative in p after a step.
+# paper's 2D dam break steps 1.24x faster; the 3D barrier case (156k) was 1.26-1.9x slower
+# serial when this was set (docs/benchmarks.md, "Serial loops, fused passes, active cells"),
+# and is within the machine's noise of it since (docs/solver-notes.md, seventeenth session).
+# Each mode is reproducible bit for bit (the kernels sum in a fixed order); the two agree to
+# rounding only, since LLVM (with Taichi's fast math) compiles a loop body differently inside
+# a serial loop: 5e-13 relative in p after a step.
 SERIAL_BELOW = 40_000
 LOOPS = ("serial", "parallel")
 _loops = "parallel"      # how kernels compiled from now on run their outermost loops
