@@ -306,8 +306,7 @@ def test_interval_pressures_weigh_steps_by_dt_and_skip_dry_ones():
 def _wall_lattice(dim, dx, depth, width):
     """Fluid on the lattice dx/2 from a wall at x = 0 (and from the floor), and wall points on
     the wall every dx below ``depth`` (the dry ones above are not data)."""
-    ax = [np.arange(dx / 2, width, dx)] * (dim - 1) + [np.arange(dx / 2, depth, dx)]
-    fluid = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, dim)
+    fluid = lattice([0.0] * dim, [width] * (dim - 1) + [depth], dx)
     wx = [np.zeros(1)] + [np.arange(dx / 2, width, dx)] * (dim - 2) + [np.arange(0, depth, dx)]
     wall = np.stack(np.meshgrid(*wx, indexing="ij"), -1).reshape(-1, dim)
     return np.concatenate([fluid, wall])
