@@ -2,6 +2,7 @@
 Taichi on the CPU), a failed driver query names no device and never raises, and the run
 folder records it (tests/test_outputs.py checks the log and summary.json of a CPU run;
 tests/test_vulkan.py those of a Vulkan run)."""
+import numpy as np
 import pytest
 import taichi as ti
 
@@ -57,6 +58,70 @@ def test_a_serial_kernel_runs_its_loop_serially():
         assert a.to_numpy().tolist() == list(range(64))
     finally:
         backend._loops = before
+
+
+def _parallel_kernels(build):
+    """Kernels that ``build`` defines, compiled with parallel loops on the CPU."""
+    before = backend.loops()
+    backend._install_loop_hook()
+    backend._loops = "parallel"
+    try:
+        return build()
+    finally:
+        backend._loops = before
+
+
+def test_parallel_loops_run_every_index_once_in_interleaved_chunks():
+    """An outermost range loop runs as CHUNKS_PER_THREAD chunks a thread, dealt out in turn:
+    every index of the range once (empty, short and long ranges, run-time bounds).  How evenly
+    the threads share the work is timed in docs/benchmarks.md, not here: the suite's workers
+    share the cores."""
+    n = 70_000
+    hits = ti.field(ti.i32, shape=n)
+
+    def build():
+        @ti.kernel
+        def visit(lo: ti.i32, hi: ti.i32):
+            for i in range(lo, hi):
+                hits[i] += 1
+        visit(0, 1)
+        return visit
+
+    visit = _parallel_kernels(build)
+    for lo, hi in ((0, 0), (5, 3), (0, 1), (3, 1000), (0, 5_000), (7, n)):
+        hits.fill(0)
+        visit(lo, hi)
+        h = hits.to_numpy()
+        assert (h[lo:hi] == 1).all() and h[:lo].sum() == 0 and h[max(hi, lo):].sum() == 0
+
+
+def test_parallel_loops_leave_inner_and_serial_loops_in_order():
+    """Only outermost loops are split: a loop inside a func called from a parallel loop, and a
+    loop marked serial, run in order (running sums)."""
+    a = ti.field(ti.i32, shape=(8, 2000))
+    b = ti.field(ti.i32, shape=2000)
+
+    def build():
+        @ti.func
+        def running(r):
+            for j in range(1, 2000):
+                a[r, j] = a[r, j - 1] + 1
+
+        @ti.kernel
+        def rows():
+            for r in range(8):
+                running(r)
+
+        @ti.kernel
+        def serial():
+            ti.loop_config(serialize=True)
+            for i in range(1, 2000):
+                b[i] = b[i - 1] + 1
+        rows()
+        serial()
+
+    _parallel_kernels(build)
+    assert (a.to_numpy() == np.arange(2000)).all() and (b.to_numpy() == np.arange(2000)).all()
 
 
 def test_the_cpu_model_is_the_one_in_proc_cpuinfo():

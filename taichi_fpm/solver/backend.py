@@ -51,17 +51,25 @@ _current: Backend | None = None
 # On the CPU backend every parallel loop is a round trip through Taichi's thread pool (a
 # condition variable to wake the workers and one to wait for them): about 80 us on this 2-core
 # VM whatever the loop does, against 15-20 us for a whole kernel launch with a serial loop.
-# Most of the step's loops at 10k particles do less work than that, and the heavy ones gained
-# little from a second core, so below SERIAL_BELOW particles the loops run serial: the
-# paper's 2D dam break steps 1.24x faster; the 3D barrier case (156k) was 1.26-1.9x slower
-# serial when this was set (docs/benchmarks.md, "Serial loops, fused passes, active cells"),
-# and is within the machine's noise of it since (docs/solver-notes.md, seventeenth session).
+# Most of the step's loops at 10k particles do less work than that, so below SERIAL_BELOW
+# particles the loops run serial: the paper's 2D dam break steps about twice as fast serial as
+# parallel. Above it (the 3D barrier case, 156k) the loops run parallel, interleaved (below).
 # Each mode is reproducible bit for bit (the kernels sum in a fixed order); the two agree to
 # rounding only, since LLVM (with Taichi's fast math) compiles a loop body differently inside
 # a serial loop: 5e-13 relative in p after a step.
 SERIAL_BELOW = 40_000
 LOOPS = ("serial", "parallel")
 _loops = "parallel"      # how kernels compiled from now on run their outermost loops
+
+# Taichi's CPU backend gives thread t of T the t-th contiguous 1/T of an outermost range loop
+# (its pass make_cpu_multithreaded_range_for; at least 512 iterations a thread). A particle
+# loop's work is not uniform along the cell order (fluid, wet and dry walls, dummies), so one
+# thread waited for the other. Parallel loops on the CPU are therefore rewritten to run over
+# CHUNKS_PER_THREAD * T chunks of the range, dealt out in turn (thread t takes chunks t,
+# t + T, t + 2T, ...); each chunk is a serial loop over its share, as Taichi's own split is.
+# Every iteration runs the same code as before, so the results are the same bits
+# (docs/benchmarks.md, "Interleaved parallel loops").
+CHUNKS_PER_THREAD = 512  # Taichi's split hands each thread 512 consecutive outer iterations
 
 
 def loops() -> str:
@@ -71,8 +79,9 @@ def loops() -> str:
 def choose_loops(particles: int) -> str:
     """Set how the kernels compiled from now on run their outermost loops, for a simulation of
     ``particles``: serial on the CPU below SERIAL_BELOW particles or with one kernel thread,
-    parallel otherwise and always on a GPU.  ``TAICHI_FPM_LOOPS=serial|parallel`` overrides
-    it on the CPU.  A kernel keeps the mode it was compiled in."""
+    parallel (interleaved chunks) otherwise, and always parallel on a GPU.
+    ``TAICHI_FPM_LOOPS=serial|parallel`` overrides it on the CPU.  A kernel keeps the mode it
+    was compiled in."""
     global _loops
     mode = "parallel"
     if started() and not current().is_gpu:
@@ -82,7 +91,6 @@ def choose_loops(particles: int) -> str:
         import taichi as ti
         one_thread = int(ti.lang.impl.current_cfg().cpu_max_num_threads) == 1
         mode = forced or ("serial" if one_thread or particles < SERIAL_BELOW else "parallel")
-    if mode == "serial":
         _install_loop_hook()
     _loops = mode
     return mode
@@ -90,24 +98,101 @@ def choose_loops(particles: int) -> str:
 
 def _install_loop_hook() -> None:
     """Taichi has no switch for "every loop serial" (``ti.loop_config(serialize=True)`` is per
-    loop, and ``cpu_max_num_threads=1`` still goes through the pool), so the AST builder of
-    the pinned Taichi (1.7.4) is wrapped: while the mode is serial, it puts the directive in
-    front of each range loop that is not nested in another non-static loop."""
+    loop, and ``cpu_max_num_threads=1`` still goes through the pool), nor for how a parallel
+    loop is split on the CPU, so the AST builder of the pinned Taichi (1.7.4) is wrapped (CPU
+    only). While the mode is serial, it puts the directive in front of each range loop that is
+    not nested in another non-static loop; while it is parallel, it builds each outermost range
+    loop (not one marked serial) as interleaved chunks (``_interleaved_range_for``).
+    "Outermost" counts the loops of the funcs a loop body calls, which Taichi builds with a
+    context of their own."""
     from taichi.lang import misc
     from taichi.lang.ast.ast_transformer import ASTTransformer as T
-    if getattr(T, "_fpm_serial_hook", False):
+    if getattr(T, "_fpm_loop_hook", False):
         return
+    pending = {"serial": False}      # ti.loop_config(serialize=True) awaits its loop
+    depth = [0]                      # non-static loops being built, funcs' included
+    set_threads = misc._parallelize
 
-    def wrap(build):
+    def parallelize(v):
+        pending["serial"] = v == 1
+        set_threads(v)
+
+    misc._parallelize = parallelize
+
+    def hook(build, chunkable):
         def hooked(ctx, node):
-            if _loops == "serial" and all(s.is_static for s in ctx.loop_scopes[:-1]):
-                misc.loop_config(serialize=True)
-            return build(ctx, node)
+            outermost, depth[0] = depth[0] == 0, depth[0] + 1
+            serial, pending["serial"] = pending["serial"], False
+            try:
+                if _loops == "serial":
+                    if all(s.is_static for s in ctx.loop_scopes[:-1]):
+                        misc.loop_config(serialize=True)
+                elif chunkable and outermost and not serial and len(node.iter.args) in (1, 2):
+                    return _interleaved_range_for(ctx, node)
+                return build(ctx, node)
+            finally:
+                depth[0] -= 1
         return staticmethod(hooked)
 
-    T.build_range_for = wrap(T.build_range_for)
-    T.build_ndrange_for = wrap(T.build_ndrange_for)
-    T._fpm_serial_hook = True
+    def count(build):
+        def counted(*args, **kwargs):
+            depth[0] += 1
+            try:
+                return build(*args, **kwargs)
+            finally:
+                depth[0] -= 1
+        return staticmethod(counted)
+
+    T.build_range_for = hook(T.build_range_for, True)
+    T.build_ndrange_for = hook(T.build_ndrange_for, False)
+    for name in ("build_struct_for", "build_grouped_ndrange_for", "build_mesh_for",
+                 "build_nested_mesh_for", "build_While"):
+        setattr(T, name, count(getattr(T, name)))
+    T._fpm_loop_hook = True
+
+
+def _interleaved_range_for(ctx, node):
+    """Build ``for i in range(b, e): body`` as
+
+        for c in range(K * T):                  # parallel: thread t gets c in [K t, K t + K)
+            q = T * (c % K) + c // K            # thread t's chunks: t, t + T, t + 2T, ...
+            for i in range(b + n q // (K T), b + n (q + 1) // (K T)):   # serial
+                body
+
+    with n = max(e - b, 0) and K = CHUNKS_PER_THREAD: the chunks cover [b, e) once each,
+    whatever Taichi's split, which only decides how evenly the threads share them."""
+    from taichi._lib import core as _ti_core
+    from taichi.lang import expr, impl
+    from taichi.lang import ops as ti_ops
+    from taichi.lang.ast.ast_transformer import build_stmt, build_stmts
+    from taichi.types import primitive_types as pt
+
+    def i32(v):
+        return ti_ops.cast(v if isinstance(v, expr.Expr) else expr.Expr(v), pt.i32)
+
+    K = CHUNKS_PER_THREAD
+    T = max(1, int(impl.current_cfg().cpu_max_num_threads))
+    with ctx.variable_scope_guard():
+        name = node.target.id
+        ctx.check_loop_var(name)
+        args = node.iter.args
+        begin = i32(expr.Expr(build_stmt(ctx, args[0]))) if len(args) == 2 else i32(0)
+        end = i32(expr.Expr(build_stmt(ctx, args[-1])))
+        b = impl.expr_init(begin)                 # evaluated once, before the loop
+        n = impl.expr_init(ti_ops.cast(ti_ops.max(end - b, 0), pt.i64))
+        info = _ti_core.DebugInfo(ctx.get_pos_info(node))
+        c = expr.Expr(ctx.ast_builder.make_id_expr(""))
+        ctx.ast_builder.begin_frontend_range_for(c.ptr, i32(0).ptr, i32(K * T).ptr, info)
+        q = impl.expr_init(T * (c % K) + c // K)
+        lo = impl.expr_init(b + i32((n * q) // (K * T)))
+        hi = impl.expr_init(b + i32((n * (q + 1)) // (K * T)))
+        var = expr.Expr(ctx.ast_builder.make_id_expr(""))
+        ctx.create_variable(name, var)
+        ctx.ast_builder.begin_frontend_range_for(var.ptr, lo.ptr, hi.ptr, info)
+        build_stmts(ctx, node.body)
+        ctx.ast_builder.end_frontend_range_for()
+        ctx.ast_builder.end_frontend_range_for()
+    return None
 
 
 class BackendError(RuntimeError):
