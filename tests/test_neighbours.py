@@ -108,6 +108,13 @@ def test_fluid_outside_grid_is_kept_as_escaped(dim):
     assert nn[k] == 0 and not any(k in nb[i, :nn[i]] for i in range(300))
     assert c.cl.update(0.1) == 0          # counted once
     assert (read_state(c.f)["kind"] == ESCAPED).sum() == 1
+    # the step's tally keeps the escape and its id over a later update in the same step (a
+    # rebuild after merges), which resets the device's counter: reading that counter's id then
+    # read index_of out of bounds and crashed the process
+    assert c.cl.escaped == 1 and c.cl.escaped_id == 17
+    assert c.f.escaped_at[None] == 2147483647
+    c.cl.begin_step()
+    assert c.cl.escaped == 0 and c.cl.escaped_id is None
 
 
 @pytest.mark.parametrize("dim", (2, 3))

@@ -68,6 +68,13 @@ class CellList:
         self.f = fields
         self.dim = fields.dim
         self.ncells = 0
+        self.begin_step()
+
+    def begin_step(self) -> None:
+        """Start the tally of escapes over the updates of one step: a step may update more
+        than once (a rebuild after merges that moved a point out of its cell), and each
+        update resets the device's counter."""
+        self.escaped, self.escaped_id = 0, None
 
     # -- grid -----------------------------------------------------------------------------
     def set_grid(self, lo, hi, cell_size: float):
@@ -276,8 +283,9 @@ class CellList:
     def update(self, radius: float, reorder: bool = True) -> int:
         """Sort particles into cells (reordering them) and build the neighbour lists and
         their weights at the current positions, for the weight parameters already set.  Returns
-        the number of fluid particles that left the grid in this update (now ESCAPED; their id
-        in ``escaped_at``); a wall or dummy outside the grid is an error."""
+        the number of fluid particles that left the grid in this update (now ESCAPED), and adds
+        them to the step's tally (``escaped``, and the smallest id ``escaped_id``); a wall or
+        dummy outside the grid is an error."""
         if radius > self.f.cell_size[None] * (1 + 1e-12):
             raise NeighbourError(f"support radius {radius} exceeds the cell size "
                                  f"{self.f.cell_size[None]}")
@@ -291,6 +299,10 @@ class CellList:
                                  f"{self.lo.round(6).tolist()}..{self.hi.round(6).tolist()} "
                                  f"(e.g. particle id {self.f.lost_at[None]})")
         self._check_overflow()
+        if escaped:
+            pid = int(self.f.escaped_at[None])
+            self.escaped += escaped
+            self.escaped_id = pid if self.escaped_id is None else min(self.escaped_id, pid)
         return escaped
 
     def refresh(self, radius: float) -> bool:

@@ -269,7 +269,7 @@ class Simulation:
         return "\n".join(lines), diagnostic
 
     def _report_escape(self, count: int, info: StepInfo):
-        pid = self.f.escaped_at[None]
+        pid = self.cells.escaped_id      # not the device's: a later update resets it
         k = int(self.f.index_of[pid])
         x = self.f.state[k].x.to_numpy()
         self.log(f"warning: step {info.step}, t = {info.t:.5f} s: {count} fluid particle(s) "

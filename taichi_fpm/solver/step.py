@@ -193,11 +193,12 @@ class TimeStep:
     def __call__(self, t: float, dt: float):
         """Sub-steps 1-6 from the state at t.  Returns (solve result, fluid particles that
         left the grid); a neighbour-search error propagates (the caller reports it)."""
+        self.k.cells.begin_step()
         with self.phase("advect"):
             self.move_walls(t, t + dt)
             self.advect(dt)
         with self.phase("neighbours"):
-            escaped = self.find_neighbours()
+            self.find_neighbours()
             self.merged = self.merge_points()
         with self.phase("stencils"):
             self.detect_surface()
@@ -212,7 +213,7 @@ class TimeStep:
             self.project(dt)
             self.correct_cloud(dt)
             self.filled, self.unfilled = self.fill_holes()
-        return res, escaped
+        return res, self.k.cells.escaped      # every update's, the rebuilds' too
 
     def info(self, step: int, t: float, dt: float, res: SolveResult) -> StepInfo:
         """What the step's diagnostics say (one read of the diagnostics field)."""
