@@ -195,12 +195,15 @@ class CellList:
     @ti.func
     def list_of(self, i, r2, cap: ti.template(), kind, h0):
         """Particle i's list (slot 0 itself) and weights: every particle in the flow within
-        the support radius, cells in offset order, each cell's particles in cell order."""
+        the support radius, cells in offset order, each cell's particles in cell order.
+        The scan over the candidates has no branch on the test (it stores every candidate in
+        the next free slot and counts it only if it passes: a third of them do, at random, so a
+        branch there was mispredicted often), and the weights are taken after it, over the
+        list."""
         cnt = 0
         if self.f.state[i].kind != DUMMY and self.f.state[i].kind < ESCAPED:
             xi = self.f.state[i].x
             self.f.nbr[i, 0] = i
-            self.f.w_nbr[i, 0] = weight_value(kind, 0.0)
             cnt = 1
             ci = self.cell_of(xi)
             for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):  # runtime loop: fast JIT
@@ -209,11 +212,14 @@ class CellList:
                     lin = self.linear(c)
                     for j in range(self.f.cell_start[lin], self.f.cell_start[lin + 1]):
                         r = self.f.state[j].x - xi
-                        if j != i and self.f.state[j].kind < ESCAPED and r.norm_sqr() < r2:
-                            if cnt < cap:
-                                self.f.nbr[i, cnt] = j
-                                self.f.w_nbr[i, cnt] = weight_value(kind, r.norm() / h0)
-                            cnt += 1
+                        if cnt < cap:
+                            self.f.nbr[i, cnt] = j
+                        cnt += ti.cast((j != i) & (self.f.state[j].kind < ESCAPED) &
+                                       (r.norm_sqr() < r2), ti.i32)
+            self.f.w_nbr[i, 0] = weight_value(kind, 0.0)
+            for k in range(1, ti.min(cnt, cap)):
+                r = self.f.state[self.f.nbr[i, k]].x - xi
+                self.f.w_nbr[i, k] = weight_value(kind, r.norm() / h0)
             if cnt > cap:
                 ti.atomic_max(self.f.overflow[None], cnt)
                 self.f.overflow_at[None] = i
