@@ -15,16 +15,6 @@ discretisation:
   support_ratio: 2.5
   weight: gaussian
   derivatives: diffuse
-# The front meets the barrier with walls on three sides: the cone test also looks away from
-# the fluid alone (walls tilt -m sideways), and a droplet thrown off the jet over the barrier
-# does not close it (docs/solver-notes.md, seventh and eighth rounds).  Not yet measured on
-# the 2D cases, so these are this scene's, not the defaults.
-free_surface: {cone_directions: fluid, cone_spray: 0.5}
-# Negative pressures set to zero before the projection: in the back wall's vertical corners,
-# where the water is packed to a kernel sum of 1.2-1.4 n0, a row that turns interior pulled
-# at -226 kPa (coarse run, t = 2.37 s).  Clamped, the coarse run to 3 s loses 2 particles
-# instead of 21; the residual column height falls 0.01 lower (solver notes, eighth round).
-solver: {clamp_negative: true}
 time: {end: 3.0}
 output:
   colour_by: speed

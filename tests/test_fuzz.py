@@ -638,16 +638,16 @@ def test_bytes_per_particle_matches_the_fields():
 def test_memory_estimate_of_the_base_scene():
     s = load_scene(BASE_FILE)
     n, k = estimate_particles(s), scene_mod.default_capacity(2, 3.0)
-    assert k == 54 and bytes_per_particle(2, k, "f64") == 3824
-    assert bytes_per_particle(3, 189, "f64") == 13216
+    assert k == 54 and bytes_per_particle(2, k, "f64") == 3808
+    assert bytes_per_particle(3, 189, "f64") == 13192
     # per cell: the cell list's 4 i32, the multigrid's levels (twice the grid at most) with a
     # 3^d stencil, right side, two unknowns and an inverse diagonal each
     assert bytes_per_cell(2, "f64") == 16 + 2 * (13 * 8 + 4)
     assert bytes_per_cell(3, "f64") == 16 + 2 * (31 * 8 + 4)
-    # the particles' fields are most of it: 9,531 x 3,824 bytes, and 22,192 cells (with the
+    # the particles' fields are most of it: 9,531 x 3,808 bytes, and 22,192 cells (with the
     # open top's headroom) x 232 bytes = 19 % more
     f64 = estimate_memory(s)
-    assert n * 3824 < f64 < n * 3824 * 1.25
+    assert n * 3808 < f64 < n * 3808 * 1.25
     s.precision = "f32"     # floats halve, the integer fields stay: 59 % of the f64 figure
     assert estimate_memory(s) < 0.65 * f64
     s.discretisation.max_neighbours = 200  # an explicit capacity replaces the estimate
@@ -673,7 +673,7 @@ def test_scene_that_does_not_fit_is_refused_with_the_estimate(monkeypatch, tmp_p
     assert msg.startswith(f"{BASE_FILE}: discretisation.dx: asks for about {n:,} particles "
                           f"needing about {need / 2**20:,.1f} MiB"), msg
     assert f"this machine has {avail / 2**20:,.1f} MiB available" in msg, msg
-    assert "3,824 bytes each" in msg
+    assert "3,808 bytes each" in msg
 
 
 def test_large_3d_scene_refused_before_allocation(monkeypatch, tmp_path):

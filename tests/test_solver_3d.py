@@ -53,10 +53,10 @@ def test_3d_dam_break_passes_the_barrier_and_is_drawn(tmp_path):
     """A coarse 3D dam break (dx 14.6 mm, 2,000 fluid) through the runner to t = 0.2 s, past
     the front's impact on the barrier (t = 0.14 s): no particle lost, and no kick.  The bound
     on the fastest fluid, 12 m/s, is 3.5 times the surge front's 2 sqrt(g 2L) = 3.4 m/s (impact
-    jets reach 2-3 times it).  Measured with the scene's settings: 3.3 m/s; with the cone
-    options but no clamp, 8.6 m/s (t = 0.13 s); with the 2D defaults of the cone test and no
-    clamp the jet over the barrier kicks to 25 m/s at t = 0.156 s.  The run folder has its 3D
-    frames (video, a still) and VTK fields."""
+    jets reach 2-3 times it).  Measured at 06adb6e: 3.21 m/s; with the clamp of negative
+    pressures and the cone options that the scene set until then, 3.19 m/s (an older solver
+    kicked to 25 m/s here without them).  The run folder has its 3D frames (video, a still)
+    and VTK fields."""
     import json
     from taichi_fpm import cli
     from taichi_fpm.render import load_png

@@ -74,15 +74,14 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     rhs sol, 10 Krylov      13 F                         104
       (4 for the multigrid),
       mg_w
-    u_tilde grad_n dr dv    (7 d + 1) F                  120
-      moment moment_fluid
-      v_slip nsum
+    u_tilde grad_n dr dv    (6 d + 1) F                  104
+      moment v_slip nsum
     fill_at fill_gap        (d + 1) F + 2 I              32
       fill_rank free_slot
       (holes.py)
     ======================  ===========================  ================================
 
-    2D f64 at ratio 3: 3824 bytes; 3D f64 at ratio 3 (K = 189): 13216 bytes.  Plus, per
+    2D f64 at ratio 3: 3808 bytes; 3D f64 at ratio 3 (K = 189): 13192 bytes.  Plus, per
     particle, 40 bytes per 64 of the block partial sums and the hole filling's block counts,
     added by :func:`estimate_memory` (and the lanes' sums, 32 sqrt(capacity / 64) bytes in
     all: left out).
@@ -91,7 +90,7 @@ def bytes_per_particle(dim: int, max_neighbours: int, precision: str = "f64") ->
     nb = 6 if dim == 2 else 10
     struct = (3 * d + 1) * F + 4 * I
     return (3 * struct + 14 * I + d * I + 2 * K * I + 4 * K + (d + 3) * K * F
-            + (nb * nb + 2 * nb + d * nb) * F + 13 * F + (7 * d + 1) * F
+            + (nb * nb + 2 * nb + d * nb) * F + 13 * F + (6 * d + 1) * F
             + (d + 1) * F + 2 * I)
 
 

@@ -18,6 +18,12 @@ REMOVED_KEYS = {
                                        "(docs/solver-notes.md)",
     "free_surface.strong_asymmetry": "removed: no scene used it (docs/solver-notes.md, tenth "
                                      "round)",
+    "free_surface.cone_directions": "removed: the 3D barrier case, the one scene that set it "
+                                    "(fluid), runs to 3 s with the cone about -m alone "
+                                    "(docs/solver-notes.md, twenty-first session)",
+    "free_surface.cone_spray": "removed: the 3D barrier case, the one scene that set it, runs "
+                               "to 3 s with every neighbour closing the cone "
+                               "(docs/solver-notes.md, twenty-first session)",
     "free_surface.min_support": "removed: no scene used it; a fluid point without a fit flies "
                                 "ballistically (docs/solver-notes.md, tenth round)",
     "free_surface.min_wet": "removed: a wall is wet while the fluid fills half its side of the "
@@ -27,6 +33,8 @@ REMOVED_KEYS = {
                        "default, skip; docs/solver-notes.md, tenth round)",
     "solver.volume_correction": "removed: it held n/n0 but drove flow at rest and failed "
                                 "sooner (docs/solver-notes.md, tenth round)",
+    "solver.clamp_negative": "removed: the 3D barrier case, the one scene that set it, runs "
+                             "to 3 s without it (docs/solver-notes.md, twenty-first session)",
     "solver.check_every": "removed: the solve stops at the first iteration under "
                           "solver.tolerance, tested on the device (docs/method.md §1.7)",
 }
@@ -149,15 +157,6 @@ class FreeSurface:
                             doc="fluid is also surface if the cone of this half-angle pointing "
                                 "away from its neighbours' centroid holds no neighbour within "
                                 "h0 (films on walls, whose kernel sum the wall fills); 0 = off")
-    cone_directions: str = key("normal", kind="str", choices=("normal", "fluid", "all"),
-                               doc="directions of the empty-cone test: normal = -m only; "
-                                   "fluid = also away from the fluid neighbours alone (fluid "
-                                   "on top of a layer between walls); all = also the 3^d - 1 "
-                                   "axis and diagonal directions")
-    cone_spray: float = key(0.0, kind="float", minimum=0.0, maximum=1.0,
-                            doc="a fluid neighbour whose own kernel sum is below this times n0 "
-                                "(a droplet) does not close the empty cone (a jet with spray "
-                                "above it); 0 = every neighbour closes it")
 
 
 @dataclass
@@ -193,8 +192,6 @@ class Solver:
     tolerance: float = key(1.0e-5, kind="float", positive=True,
                            doc="BiCGSTAB stop: relative residual of the row-scaled system")
     max_iterations: int = key(1000, kind="int", positive=True, doc="BiCGSTAB iteration cap")
-    clamp_negative: bool = key(False, kind="bool",
-                               doc="set negative pressures to zero before the projection")
     preconditioner: str = key("multigrid", kind="str", choices=("multigrid", "jacobi"),
                               doc="BiCGSTAB's preconditioner: multigrid = a V-cycle on the cell "
                                   "grid (iterations nearly independent of dx); jacobi = the row "

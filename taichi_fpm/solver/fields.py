@@ -22,8 +22,8 @@ def parameter_struct(dim: int):
         dx=float, h0=float, rho=float, nu=float, g=vec,
         weight=i32, mode=i32, pivot=float, min_quadratic=i32, wall_linear=i32,
         n0=float, beta=float, sparse=float, asymmetry=float,
-        cone=float, cone_all=i32, cone_fluid=i32, cone_spray=float,
-        guard=float, slip=i32, extrapolate=i32, clamp=i32,
+        cone=float,
+        guard=float, slip=i32, extrapolate=i32,
         speed_limit=float, cfl_h0=float, cfl_ballistic=float, shifting=i32,
         shift_coefficient=float, shift_limit=float, velocity_filter=float, merge=float)
 
@@ -159,10 +159,9 @@ class Fields:
         self.v_slip = ti.Vector.field(dim, float, shape=capacity)
         self.nsum = ti.field(float, shape=capacity)                  # kernel sum, Eq. 28
         self.grad_n = ti.Vector.field(dim, float, shape=capacity)    # its gradient (shifting)
-        # its first moments sum_j w_ij (r_j - r_i), over every counted neighbour and over the
-        # fluid alone: the cone tests' directions (surface.py)
+        # its first moment sum_j w_ij (r_j - r_i) over every counted neighbour: the cone
+        # test's direction (surface.py)
         self.moment = ti.Vector.field(dim, float, shape=capacity)
-        self.moment_fluid = ti.Vector.field(dim, float, shape=capacity)
         self.surface = ti.field(ti.i32, shape=capacity)              # free surface / dry wall
         # what a correction of the point cloud (shift, filter) moves each fluid
         # particle by and changes its velocity by, before it is applied

@@ -33,14 +33,10 @@ class Parameters:
     sparse: float
     asymmetry: float
     cone: float                # cos of the empty cone's half-angle; -2 = no cone test
-    cone_all: int
-    cone_fluid: int
-    cone_spray: float
     # walls and the PPE (docs/method.md §1, §3)
     guard: float               # penetration guard distance, m
     slip: int                  # walls carry the fluid's tangential velocity in div u~
     extrapolate: int           # wall rows: extrapolated pressure (1) or Neumann (0)
-    clamp: int                 # negative pressures set to 0 before the projection
     # point cloud (docs/method.md §5)
     speed_limit: float         # fluid faster than this leaves the flow (0 = never)
     cfl_h0: float              # time.cfl h0: the smallest allowed move of a ballistic particle
@@ -71,11 +67,8 @@ class Parameters:
             wall_linear=int(d.wall_basis == "linear"),
             n0=n0, beta=fs.beta, sparse=fs.sparse, asymmetry=fs.asymmetry,
             cone=math.cos(math.radians(fs.cone_angle)) if fs.cone_angle > 0 else -2.0,
-            cone_all=int(fs.cone_directions == "all"),
-            cone_fluid=int(fs.cone_directions == "fluid"), cone_spray=fs.cone_spray,
             guard=d.wall_guard * d.dx, slip=int(d.wall_slip),
             extrapolate=int(d.wall_pressure == "extrapolated"),
-            clamp=int(scene.solver.clamp_negative),
             speed_limit=speed_limit, cfl_h0=scene.time.cfl * scene.h0,
             cfl_ballistic=scene.time.cfl_ballistic,
             shifting=int(sh.enabled), shift_coefficient=sh.coefficient,

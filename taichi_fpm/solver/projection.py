@@ -16,14 +16,14 @@ class Projection:
     @ti.kernel
     def project(self, dt: float):
         """u^{n+1} = u~ - dt/rho grad p^{n+1} for fluid (Eq. 5), gravity alone for ballistic
-        particles; p^{n+1} (clamped at 0 with ``solver.clamp_negative``) becomes the state's
-        pressure; walls take the wall velocity.  Counts non-finite velocities (D_NAN)."""
-        f, rho, clamp = self.f.prm[None].g, self.f.prm[None].rho, self.f.prm[None].clamp
+        particles; p^{n+1} becomes the state's pressure; walls take the wall velocity.  Counts
+        non-finite velocities (D_NAN)."""
+        f, rho = self.f.prm[None].g, self.f.prm[None].rho
         self.f.diag[D_UMAX] = 0.0
         self.f.diag[D_NAN] = 0.0
         for i in range(self.f.n[None]):
             p = self.f.sol[i]
-            if self.f.row[i] == ROW_NONE or (clamp and p < 0.0):
+            if self.f.row[i] == ROW_NONE:
                 p = 0.0
             self.f.sol[i] = p
             self.f.state[i].p = p

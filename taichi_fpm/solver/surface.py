@@ -8,8 +8,6 @@ cloud is disordered (docs/method.md §4), so a particle is free surface when
     n_i < beta n0  and  |sum_j w_ij (r_j - r_i)| / (h0 sum_j w_ij) > asymmetry,   or
     (fluid only) the cone of half-angle ``cone_angle`` around -m, m = sum_j w_ij (r_j - r_i),
     holds no counted neighbour within h0: the particle faces empty space (a film on a wall).
-    Options test the cone away from the fluid neighbours alone too (``cone_directions``), and
-    let droplets (fluid with n_j < cone_spray n0) leave it open (``cone_spray``).
 
 A wall particle that fails the same test, or whose fluid neighbours fill less than half of
 the fluid's side of its support, is dry: it drops out of the PPE and of every stencil
@@ -57,12 +55,11 @@ class SurfaceDetector:
     @ti.func
     def sums(self, i, use_state: ti.template()):
         """Kernel sum n_i (Eq. 28), its gradient, the first moments m (all counted
-        neighbours) and mf (fluid only), the fluid's part of n_i, and the kernel-sum and
-        asymmetry tests of Eq. 29 (the cone tests come after, in ``_fluid_cones``)."""
+        neighbours), the fluid's part of n_i, and the kernel-sum and asymmetry tests of Eq. 29
+        (the cone test comes after, in ``_fluid_cones``)."""
         h0 = self.f.prm[None].h0
         s = 0.0
         m = ti.Vector.zero(float, self.dim)
-        mf = ti.Vector.zero(float, self.dim)    # m over the fluid neighbours only
         g = ti.Vector.zero(float, self.dim)
         sf = 0.0
         xi = self.f.state[i].x
@@ -77,14 +74,13 @@ class SurfaceDetector:
                 g += -wq * r / (h0 * h0)
                 if self.f.state[j].kind == FLUID and j != i:
                     sf += w
-                    mf += w * r
         a = self.asymmetry(m, s)
         n0 = self.f.prm[None].n0
         surf = 0
         if s < self.f.prm[None].sparse * n0 or \
                 (s < self.f.prm[None].beta * n0 and a > self.f.prm[None].asymmetry):
             surf = 1
-        return s, g, surf, sf, m, mf, a
+        return s, g, surf, sf, m, a
 
     @ti.func
     def buried(self, i) -> ti.i32:
@@ -103,29 +99,6 @@ class SurfaceDetector:
         return inside
 
     @ti.func
-    def empty_lattice_cone(self, i) -> ti.i32:
-        """The empty-cone test around each of the 3^d - 1 lattice directions (axes and
-        diagonals): catches films whose -m is tilted by a nearby corner."""
-        surf = 0
-        for c in ti.static(range(3 ** self.dim)):
-            if ti.static(c != (3 ** self.dim - 1) // 2):
-                d = ti.Vector([float((c // 3 ** a) % 3 - 1) for a in ti.static(range(self.dim))])
-                if surf == 0:
-                    surf = self.empty_cone(i, d / d.norm())
-        return surf
-
-    @ti.func
-    def blocks(self, i, j) -> ti.i32:
-        """Does j close i's cone?  Any counted neighbour, except (with ``cone_spray``) a
-        droplet: fluid whose own kernel sum is below cone_spray n0.  One droplet thrown off a
-        jet would otherwise make the jet's outer particle interior (docs/method.md §4.4)."""
-        ok = self.counts(i, j)
-        if ok and self.f.state[j].kind == FLUID:
-            if self.f.nsum[j] < self.f.prm[None].cone_spray * self.f.prm[None].n0:
-                ok = 0
-        return ok
-
-    @ti.func
     def empty_cone(self, i, nrm) -> ti.i32:
         """1 if no counted neighbour lies in the cone of half-angle acos(cone) around nrm
         (the side away from the neighbours' centroid), within the support: the particle
@@ -136,7 +109,7 @@ class SurfaceDetector:
         h0 = self.f.prm[None].h0
         for k in range(1, self.f.nnbr[i]):
             j = self.f.nbr[i, k]
-            if self.blocks(i, j):
+            if self.counts(i, j):
                 r = self.f.state[j].x - xi
                 d = r.norm()
                 if d < h0 and r.dot(nrm) > self.f.prm[None].cone * d:
@@ -148,7 +121,7 @@ class SurfaceDetector:
         """Wet/dry walls: the surface test over all neighbours, and a half-filled fluid side."""
         kind = self.f.state[i].kind
         if kind == WALL:
-            s, g, surf, sf, m, mf, a = self.sums(i, False)
+            s, g, surf, sf, m, a = self.sums(i, False)
             # the solid fills s - sf of the support, the fluid's side holds the rest of
             # n0: so a corner, with a quarter of its support on the fluid's side, is
             # judged like a face (a count of fluid neighbours kept it dry under water)
@@ -165,32 +138,22 @@ class SurfaceDetector:
     @ti.func
     def fluid_state(self, i):
         """Fluid: kernel sum over fluid, wet walls and the dummies behind wet walls."""
-        s, g, surf, sf, m, mf, a = self.sums(i, True)
+        s, g, surf, sf, m, a = self.sums(i, True)
         self.f.surface[i] = surf
         self.f.active[i] = 1
         self.f.nsum[i] = s
         self.f.grad_n[i] = g
         self.f.moment[i] = m
-        self.f.moment_fluid[i] = mf
 
     @ti.func
     def cone_state(self, i):
-        """The empty-cone tests of a fluid point that passed Eq. 29's (after every n_j is
-        known, so that a droplet can be told from the water), about the moments it kept."""
+        """The empty-cone test of a fluid point that passed Eq. 29's (after every wall's
+        wet/dry state is known), about the moment it kept."""
         if self.f.surface[i] == 0:
-            h0 = self.f.prm[None].h0
-            m, mf = self.f.moment[i], self.f.moment_fluid[i]
-            a = self.asymmetry(m, self.f.nsum[i])
+            m = self.f.moment[i]
             surf = 0
-            if a > 1e-3:
+            if self.asymmetry(m, self.f.nsum[i]) > 1e-3:
                 surf = self.empty_cone(i, -m / m.norm())
-            if surf == 0 and self.f.prm[None].cone_all:
-                surf = self.empty_lattice_cone(i)
-            # a particle on top of fluid between walls (the front at a barrier, in a
-            # corner): the walls tilt -m sideways, the fluid alone points to the gap
-            if surf == 0 and self.f.prm[None].cone_fluid and \
-                    mf.norm() > 1e-3 * h0 * self.f.nsum[i]:
-                surf = self.empty_cone(i, -mf / mf.norm())
             self.f.surface[i] = surf
 
     @ti.kernel
