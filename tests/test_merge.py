@@ -199,8 +199,7 @@ def test_the_repair_checks_the_cloud_its_last_merge_made():
 
 
 REBUILT = ("nnbr", "nbr", "w_nbr", "surface", "active", "nsum", "grad_n", "moment",
-           "moment_fluid", "stencil", "n_usable", "c_grad", "c_lap", "mls_L", "mls_g0", "mls_H",
-           "mls_m")
+           "stencil", "n_usable", "c_grad", "c_lap", "mls_L", "mls_g0", "mls_H", "mls_m")
 
 
 def _rebuilt(f, n):

@@ -9,7 +9,7 @@ from .schema import REQUIRED, Box, Scene, join as _join, section_class as _cls
 
 
 def key_default(path: str):
-    """The default of a plain scene key given by its dotted path (``solver.clamp_negative``);
+    """The default of a plain scene key given by its dotted path (``solver.tolerance``);
     REQUIRED for a required key, a section, a list, or a path that names no key."""
     cls, parts = Scene, path.split(".")
     for i, name in enumerate(parts):
