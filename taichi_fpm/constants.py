@@ -26,7 +26,7 @@ ROW_NONE, ROW_INTERIOR, ROW_DIRICHLET, ROW_NEUMANN, ROW_EXTRAPOLATED = 0, 1, 2, 
 # surface.SurfaceDetector.detect_near_merges, stencils.Stencils.build): the same bits as a
 # full rebuild, at a fraction of its cost.
 REDO_LIST, REDO_SUMS, REDO_STENCIL, REDO_WAS_SURFACE = 1, 2, 4, 8
-CHANGED_ACTIVE, CHANGED_NSUM = 1, 2
+CHANGED_ACTIVE = 1
 
 # -- parallel scans and sums -----------------------------------------------------------------------
 SCAN_BLOCK = 1024            # cells per block of the cell list's parallel scan

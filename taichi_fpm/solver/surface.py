@@ -15,7 +15,7 @@ the fluid's side of its support, is dry: it drops out of the PPE and of every st
 """
 import taichi as ti
 
-from ..constants import (CHANGED_ACTIVE, CHANGED_NSUM, DUMMY, FLUID, REDO_LIST, REDO_STENCIL,
+from ..constants import (CHANGED_ACTIVE, DUMMY, FLUID, REDO_LIST, REDO_STENCIL,
                          REDO_SUMS, REDO_WAS_SURFACE, WALL)
 from .fields import Fields
 from .rigid import to_box_frame
@@ -214,10 +214,7 @@ class SurfaceDetector:
         if self.f.surface[i]:
             self.f.redo[i] |= REDO_WAS_SURFACE
         self.f.redo[i] |= REDO_SUMS
-        was = self.f.nsum[i]
         self.fluid_state(i)
-        if self.f.nsum[i] != was:
-            self.f.changed[i] |= CHANGED_NSUM
 
     @ti.kernel
     def _fluid_near_merges(self):
@@ -229,18 +226,14 @@ class SurfaceDetector:
 
     @ti.kernel
     def _cones_near_merges(self, cones: ti.i32):
-        """The cone tests of the fluid whose sums, or whose neighbours' n_j or active flags,
-        changed (the sums of the latter again first: the same values, for the flag before
-        the cones); then REDO_STENCIL where a stencil's inputs changed: the particle's list,
-        its surface flag, or a neighbour's active flag."""
+        """The cone tests of the fluid whose sums were made again (the cone reads only the
+        point's own sums, its neighbours' positions and the walls' wet/dry state, all of
+        which a change reaches through the sums); then REDO_STENCIL where a stencil's
+        inputs changed: the particle's list, its surface flag, or a neighbour's active flag."""
         walls = self.f.active_changed[None]
         for i in range(self.f.n[None]):
-            if self.f.state[i].kind == FLUID and cones:
-                if not self.f.redo[i] & REDO_SUMS and \
-                        self.sees_change(i, CHANGED_NSUM | CHANGED_ACTIVE * walls):
-                    self.redo_sums(i)
-                if self.f.redo[i] & REDO_SUMS:
-                    self.cone_state(i)
+            if self.f.state[i].kind == FLUID and cones and self.f.redo[i] & REDO_SUMS:
+                self.cone_state(i)
             if self.f.redo[i] & REDO_SUMS and \
                     self.f.surface[i] != (self.f.redo[i] & REDO_WAS_SURFACE != 0):
                 self.f.redo[i] |= REDO_STENCIL
