@@ -59,9 +59,10 @@ def test_the_cloud_stays_healthy(run):
     """Merging keeps every pair at least discretisation.merge (0.5 dx) apart at the stencils
     (the acceptance value for coincident points is 0.05 dx).  Fallback fits: measured on
     2026-12-16 (6f9c1b2) to 0.6 s, 1.6 % of the fluid-steps in all (the surface's linear fits)
-    and 0.019 % inside the water (a p = 0 row there; at most 2 in a step).  Bounds: twice the
-    total, and one fluid-step in a thousand inside the water: room for the cloud's variation
-    from one commit to the next, not for a new way to lose the quadratic fit."""
+    and 0.019 % inside the water (a p = 0 row there; at most 2 in a step); on 2026-12-25 with
+    the scene's cfl 0.2, 0.86 % and 0.001 % (0.90 % and 0 at Eq. 30's 0.12).  Bounds: twice
+    the first total, and one fluid-step in a thousand inside the water: room for the cloud's
+    variation from one commit to the next, not for a new way to lose the quadratic fit."""
     t, front, height, infos = run
     assert min(i.min_gap_dx for i in infos) >= 0.5 * (1 - 1e-9)
     fluid = 800

@@ -162,7 +162,8 @@ def test_metadata(runs):
     assert s["git"] is None or len(s["git"]["revision"]) == 40
     p = s["parameters"]
     assert p["discretisation"]["dx"] == 0.0146 and p["output"]["fields"] == ["vtk", "npz"]
-    assert p["time"]["cfl"] == 0.12                          # defaults resolved
+    assert p["time"]["cfl"] == 0.2                           # the scene's value
+    assert p["time"]["force_factor"] == 0.24                 # a default, resolved
     assert s["arch"]["precision"] == "f64" and s["counts"]["fluid"] == 200
     assert {"advect", "neighbours", "stencils", "ppe", "project", "output"} == set(s["timings_s"])
     assert s["started"] <= s["ended"] and s["checkpoint"]["step"] == 40
