@@ -22,7 +22,9 @@ discretisation:
   support_ratio: 3.0
   weight: gaussian
   derivatives: diffuse
-time: {end: 1.05}
+# cfl 0.2, not Eq. 30's 0.12, as in dam_break_2d.yaml: at 10, 5 and 2.5 mm the same arrivals and
+# plateaus within 2 points in 1,050 / 1,075 / 1,734 steps instead of 1,051 / 1,414 / 2,832
+time: {end: 1.05, cfl: 0.2}
 output:
   colour_by: pressure
   stills: [0.3, 0.45, 0.6, 0.8, 1.0]
