@@ -15,7 +15,9 @@ discretisation:
   support_ratio: 2.5
   weight: gaussian
   derivatives: diffuse
-time: {end: 3.0}
+# cfl 0.2, not Eq. 30's 0.12, as in the 2D dam breaks: to 3 s the same front, height and no point
+# removed in 3,170 steps instead of 3,748 (docs/validation.md)
+time: {end: 3.0, cfl: 0.2}
 output:
   colour_by: speed
   stills: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.8, 1.0, 1.5, 2.0, 2.5, 3.0]
