@@ -10,7 +10,7 @@ discretisation:
   support_ratio: 3.0
   weight: gaussian
   derivatives: diffuse
-# cfl 0.2, not Eq. 30's 0.12: the same fronts, heights and cloud measures in 60 % of the steps
+# cfl 0.2, not Eq. 30's 0.12: the same fronts, heights and cloud measures in two thirds of the steps
 # (three draws at each factor, docs/validation.md; 0.24 threw a splash over the left wall in one)
 time: {end: 2.0, cfl: 0.2}
 output: {colour_by: speed, stills: [0.1, 0.2, 0.4, 0.6, 0.8]}
