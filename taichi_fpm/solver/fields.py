@@ -22,8 +22,7 @@ def parameter_struct(dim: int):
         dx=float, h0=float, rho=float, nu=float, g=vec,
         weight=i32, mode=i32, pivot=float, min_quadratic=i32, wall_linear=i32,
         n0=float, beta=float, sparse=float, asymmetry=float,
-        cone=float,
-        guard=float, slip=i32, extrapolate=i32,
+        cone=float, guard=float, slip=i32, extrapolate=i32,
         speed_limit=float, cfl_h0=float, cfl_ballistic=float, shifting=i32,
         shift_coefficient=float, shift_limit=float, velocity_filter=float, merge=float)
 

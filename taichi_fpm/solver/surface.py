@@ -182,15 +182,15 @@ class SurfaceDetector:
 
     # -- after merges: only what they changed --------------------------------------------------
     @ti.func
-    def sees_change(self, i, what) -> ti.i32:
-        """Has a neighbour of i changed an output that i reads (``what``: CHANGED_* bits), or,
-        for CHANGED_ACTIVE, the wall that a dummy neighbour backs?"""
+    def sees_wall_change(self, i) -> ti.i32:
+        """Has a wall neighbour of i, or the wall that a dummy neighbour backs, changed its
+        wet/dry state (CHANGED_ACTIVE)?"""
         hit = 0
         for k in range(1, self.f.nnbr[i]):
             j = self.f.nbr[i, k]
-            if self.f.changed[j] & what:
+            if self.f.changed[j] & CHANGED_ACTIVE:
                 hit = 1
-            elif what & CHANGED_ACTIVE and self.f.state[j].kind == DUMMY:
+            elif self.f.state[j].kind == DUMMY:
                 a = self.f.state[j].anchor
                 if a >= 0:
                     if self.f.changed[self.f.index_of[a]] & CHANGED_ACTIVE:
@@ -221,7 +221,7 @@ class SurfaceDetector:
         walls = self.f.active_changed[None]
         for i in range(self.f.n[None]):
             if self.f.state[i].kind == FLUID:
-                if self.f.redo[i] & REDO_LIST or (walls and self.sees_change(i, CHANGED_ACTIVE)):
+                if self.f.redo[i] & REDO_LIST or (walls and self.sees_wall_change(i)):
                     self.redo_sums(i)
 
     @ti.kernel
@@ -237,7 +237,7 @@ class SurfaceDetector:
             if self.f.redo[i] & REDO_SUMS and \
                     self.f.surface[i] != (self.f.redo[i] & REDO_WAS_SURFACE != 0):
                 self.f.redo[i] |= REDO_STENCIL
-            if self.f.redo[i] & REDO_LIST or (walls and self.sees_change(i, CHANGED_ACTIVE)):
+            if self.f.redo[i] & REDO_LIST or (walls and self.sees_wall_change(i)):
                 self.f.redo[i] |= REDO_STENCIL
 
     def detect_near_merges(self, cones: bool):
